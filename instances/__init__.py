@@ -1,0 +1,1 @@
+"""Named instances (road network, fleet, demand) built from the data files shipped in ``data/``."""

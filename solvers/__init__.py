@@ -1,0 +1,1 @@
+"""The event-driven RHC controller (Chen & Cassandras) and the solvers of its per-event subproblem."""

@@ -1,0 +1,215 @@
+"""The per-event RHC subproblem as data (spec §3), and the protocol every solver of it implements.
+
+At each full solve the RHC controller builds one :class:`Subproblem`: the vehicles, their non-IDLE
+options (*pairs*) with coefficients ``r`` (immediate reward), ``F`` (future reward) and ``tau``
+(predicted arrival), and the reward mode. Exclusivity groups are the pickup pairs of one passenger.
+A solver returns a :class:`Solution`: one pair index per vehicle, or ``-1`` for IDLE.
+
+Pairs are stored sorted by ``(vehicle index, kind, passenger)``, i.e. in the canonical key order of
+spec §0 (drop before pick, ascending ids), so the lexicographic-minimum decision is the one whose
+choice vector, with IDLE counted as the last option of each vehicle, is smallest.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Protocol
+
+import numpy as np
+
+from rsopt.errors import InputError
+
+EPS_REL = 1e-9  # spec §0 tolerance: eps = 1e-9 * max(1, |value|)
+
+
+def tolerance(value: float) -> float:
+    return EPS_REL * max(1.0, abs(value))
+
+
+class RewardMode(str, Enum):
+    """R2: every vehicle's first target earns its reward (default, A19). R1: only the earliest one."""
+
+    R2 = "r2"
+    R1 = "r1"
+
+
+class SolveStatus(str, Enum):
+    """The project's own solver status; a solver maps its native status here where it enters."""
+
+    OPTIMAL = "optimal"
+    INFEASIBLE = "infeasible"
+    TOO_LARGE = "too_large"
+    ERROR = "error"
+
+
+class SubproblemTooLarge(InputError):
+    """The subproblem is larger than a solver is configured to handle."""
+
+
+@dataclass(frozen=True, eq=False)
+class Subproblem:
+    """One RHC subproblem (spec §3).
+
+    Attributes
+    ----------
+    vehicles
+        Vehicle ids, ascending; position ``k`` in this array is the vehicle index used below.
+    pair_vehicle
+        Vehicle index of every pair.
+    pair_kind
+        0 for a drop-off target, 1 for a pickup target.
+    pair_passenger
+        Passenger id of every pair's target.
+    r, F, tau
+        Immediate reward, future reward and predicted arrival time ``τ̂`` (s) of every pair.
+    reward_mode
+        R2 (sum of every vehicle's ``r + F``) or R1 (sum of ``F`` plus the earliest pair's ``r``).
+    """
+
+    vehicles: np.ndarray
+    pair_vehicle: np.ndarray
+    pair_kind: np.ndarray
+    pair_passenger: np.ndarray
+    r: np.ndarray
+    F: np.ndarray
+    tau: np.ndarray
+    reward_mode: RewardMode = RewardMode.R2
+    # Derived.
+    options: np.ndarray = field(init=False, repr=False)  # options per vehicle, IDLE included
+    pair_offset: np.ndarray = field(init=False, repr=False)  # first pair index of each vehicle
+    pair_rank: np.ndarray = field(init=False, repr=False)  # position of each pair in the order ≺
+
+    def __post_init__(self) -> None:
+        veh = np.ascontiguousarray(self.vehicles, dtype=np.int64)
+        pv = np.ascontiguousarray(self.pair_vehicle, dtype=np.int64)
+        pk = np.ascontiguousarray(self.pair_kind, dtype=np.int64)
+        pp = np.ascontiguousarray(self.pair_passenger, dtype=np.int64)
+        r = np.ascontiguousarray(self.r, dtype=np.float64)
+        F = np.ascontiguousarray(self.F, dtype=np.float64)
+        tau = np.ascontiguousarray(self.tau, dtype=np.float64)
+        n = len(pv)
+        if not (len(pk) == len(pp) == len(r) == len(F) == len(tau) == n):
+            raise InputError("subproblem: pair arrays differ in length")
+        if len(veh) and np.any(np.diff(veh) <= 0):
+            raise InputError("subproblem: vehicle ids must be strictly ascending")
+        if n:
+            if pv.min() < 0 or pv.max() >= len(veh):
+                raise InputError("subproblem: a pair names a vehicle index that does not exist")
+            if not np.all(np.isin(pk, (0, 1))):
+                raise InputError("subproblem: pair kinds must be 0 (drop) or 1 (pick)")
+            order = np.lexsort((pp, pk, pv))
+            if np.any(order != np.arange(n)):
+                raise InputError("subproblem: pairs must be sorted by (vehicle, kind, passenger)")
+            key = np.stack([pv, pk, pp], axis=1)
+            if np.any(np.all(key[1:] == key[:-1], axis=1)):
+                raise InputError("subproblem: a vehicle lists the same target twice")
+            drops = pk == 0
+            if len(np.unique(pp[drops])) != int(drops.sum()):
+                raise InputError("subproblem: a drop-off target appears for more than one vehicle")
+            if not (np.all(np.isfinite(r)) and np.all(np.isfinite(F)) and np.all(np.isfinite(tau))):
+                raise InputError("subproblem: coefficients must be finite")
+        counts = np.bincount(pv, minlength=len(veh)) if n else np.zeros(len(veh), dtype=np.int64)
+        offset = np.concatenate([[0], np.cumsum(counts)[:-1]]) if len(veh) else np.zeros(0, np.int64)
+        # ≺ on pairs: (round(τ̂, 1e-6), vehicle) lexicographic; pairs of one vehicle never compete.
+        rank = np.empty(n, dtype=np.int64)
+        rank[np.lexsort((pv, np.round(tau, 6)))] = np.arange(n)
+        for name, arr in (
+            ("vehicles", veh), ("pair_vehicle", pv), ("pair_kind", pk), ("pair_passenger", pp),
+            ("r", r), ("F", F), ("tau", tau), ("options", counts + 1), ("pair_offset", offset),
+            ("pair_rank", rank),
+        ):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "reward_mode", RewardMode(self.reward_mode))
+
+    @property
+    def n_vehicles(self) -> int:
+        return len(self.vehicles)
+
+    @property
+    def n_pairs(self) -> int:
+        return len(self.pair_vehicle)
+
+    @property
+    def joint_choices(self) -> int:
+        """``Π_j (|S_j| + 1)``: the joint choices enumeration visits (exclusivity not applied)."""
+        return math.prod(int(k) for k in self.options)
+
+    def exclusivity_groups(self) -> list[np.ndarray]:
+        """Pair indices of each passenger's pickup that more than one vehicle may choose."""
+        picks = np.flatnonzero(self.pair_kind == 1)
+        groups: dict[int, list[int]] = {}
+        for k in picks:
+            groups.setdefault(int(self.pair_passenger[k]), []).append(int(k))
+        return [np.array(v) for _, v in sorted(groups.items()) if len(v) > 1]
+
+    def value(self, choice: np.ndarray) -> float:
+        """The objective of a joint choice (pair index per vehicle, -1 for IDLE); reference code.
+
+        Raises ``ValueError`` for an infeasible choice (a pair of another vehicle, a shared pickup).
+        """
+        choice = np.asarray(choice, dtype=np.int64)
+        if len(choice) != self.n_vehicles:
+            raise ValueError("choice must have one entry per vehicle")
+        sel = choice[choice >= 0]
+        if np.any(self.pair_vehicle[sel] != np.flatnonzero(choice >= 0)):
+            raise ValueError("choice picks a pair of another vehicle")
+        picks = self.pair_passenger[sel][self.pair_kind[sel] == 1]
+        if len(np.unique(picks)) != len(picks):
+            raise ValueError("choice sends two vehicles to one pickup")
+        if self.reward_mode is RewardMode.R2:
+            return float(np.sum(self.r[sel] + self.F[sel]))
+        if len(sel) == 0:
+            return 0.0
+        first = sel[np.argmin(self.pair_rank[sel])]
+        return float(np.sum(self.F[sel]) + self.r[first])
+
+    def describe(self) -> dict[str, Any]:
+        """Sizes for the decision log."""
+        return {
+            "sp_vehicles": self.n_vehicles,
+            "sp_pairs": self.n_pairs,
+            "sp_options": int(self.options.sum()),
+            "sp_joint_choices": self.joint_choices,
+        }
+
+
+@dataclass(frozen=True)
+class Solution:
+    """A solver's answer: the chosen pair per vehicle index (-1 = IDLE) and the objective value."""
+
+    choice: np.ndarray
+    value: float
+    status: SolveStatus = SolveStatus.OPTIMAL
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+class SubproblemSolver(Protocol):
+    """Solves a :class:`Subproblem` exactly.
+
+    With ``lexmin=True`` the returned choice is the lexicographic minimum among the optimal ones
+    (spec §3, tie-breaking); otherwise any optimal choice may be returned.
+    """
+
+    name: str
+
+    def solve(self, problem: Subproblem, *, lexmin: bool = False) -> Solution: ...
+
+
+#: Registry of subproblem solvers by name; each entry builds a solver with default settings.
+SOLVERS: dict[str, Callable[[], SubproblemSolver]] = {}
+
+
+def register_solver(name: str) -> Callable[[Callable[[], SubproblemSolver]], Callable[[], SubproblemSolver]]:
+    """Class or factory decorator adding a solver to :data:`SOLVERS`."""
+
+    def deco(factory: Callable[[], SubproblemSolver]) -> Callable[[], SubproblemSolver]:
+        if name in SOLVERS:
+            raise ValueError(f"solver {name!r} registered twice")
+        SOLVERS[name] = factory
+        return factory
+
+    return deco
