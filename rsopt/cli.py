@@ -1,0 +1,134 @@
+"""The ``rsopt`` command: thin argparse over the library.
+
+Bad input ends with one line on stderr, ``rsopt: error: ...``, and exit code 2. Subcommands that need
+packages outside the core (``rsopt crosscheck`` from ``solvers``) are added through the entry-point
+group ``rsopt.commands``: each entry is a function ``register(subparsers)`` that adds its parser and
+sets ``func`` on it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any
+
+from rsopt.errors import InputError, PolicyError
+from rsopt.methods import method_names
+from rsopt.model import Objective
+
+
+def _instances_module() -> Any:
+    import instances
+
+    return instances
+
+
+def _load_instance(args: argparse.Namespace) -> Any:
+    inst = _instances_module()
+    if args.network:
+        return inst.custom(args.network, args.trips, vehicles=args.vehicles or 8, capacity=args.capacity or 4,
+                           rate_per_min=args.rate)
+    if args.trips:
+        raise InputError("--trips needs --network (the map the trips are matched to)")
+    if not args.instance:
+        raise InputError("give --instance NAME (see `rsopt instances`) or --network FILE")
+    return inst.get(args.instance)
+
+
+def cmd_instances(args: argparse.Namespace) -> int:
+    inst = _instances_module()
+    rows = [inst.get(name).summary() for name in inst.names()]
+    if args.json:
+        print(json.dumps(rows, indent=2, default=str))
+        return 0
+    header = f"{'name':<14} {'junctions':>9} {'edges':>6} {'diameter_m':>10} {'vehicles':>8}  demand"
+    print(header)
+    for r in rows:
+        print(f"{r['name']:<14} {r['junctions']:>9} {r['edges']:>6} {r['diameter_m']:>10.0f} "
+              f"{r.get('vehicles', ''):>8}  {r['demand']} ({r['rate_per_min']:.1f}/min)")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from rsopt.runner import RunOptions, run, write_run
+
+    instance = _load_instance(args)
+    objective = Objective(omega=args.omega)
+    opts = RunOptions(
+        vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
+        deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
+        check=args.check,
+    )
+    result = run(instance, args.method, seed=args.seed, objective=objective, opts=opts)
+    summary = write_run(Path(args.out), result, instance=instance, method=args.method, objective=objective,
+                        opts=opts, write_events=args.events)
+    w, y = summary["W_min"]["mean"], summary["Y_min"]["mean"]
+    ws = summary["WS"]
+    print(f"{args.method} on {instance.name}, seed {args.seed}, omega {args.omega}: {summary['end_reason']}; "
+          f"measured {summary['measured']}, delivered {summary['delivered']}, "
+          f"waiting {summary['waiting_at_end']}")
+    if ws is not None:
+        print(f"W {w:.2f} min  Y {y:.2f} min  WS {ws:.4f}  occupancy "
+              f"{summary['occupancy']['occupied_time_avg'] or 0:.2f}  decisions {summary['decisions']} "
+              f"(mean {summary['wall']['decision_mean_ms'] or 0:.2f} ms)")
+    for note in summary["notes"]:
+        print(f"note: {note}")
+    print(f"wrote {args.out}/passengers.csv, decisions.csv, summary.json")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rsopt", description=__doc__.splitlines()[0] if __doc__ else None)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("instances", help="list the shipped instances")
+    p.add_argument("--json", action="store_true", help="print a JSON list of objects")
+    p.set_defaults(func=cmd_instances)
+
+    p = sub.add_parser("run", help="simulate one method on one instance and write the run files")
+    p.add_argument("--instance", help="a shipped instance (see `rsopt instances`)")
+    p.add_argument("--network", help="your own SUMO (.net.xml[.gz]) or OpenStreetMap (.osm[.xml][.gz]) file")
+    p.add_argument("--trips", help="your own TLC-style trip CSV, matched to --network")
+    p.add_argument("--method", required=True, help=f"one of: {', '.join(method_names())}")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--omega", type=float, default=0.5, help="weight of waiting vs travel time, in [0, 1]")
+    p.add_argument("--out", required=True, help="folder for passengers.csv, decisions.csv, summary.json")
+    p.add_argument("--vehicles", type=int, help="fleet size (default: the instance's)")
+    p.add_argument("--capacity", type=int, help="seats per vehicle (default: the instance's)")
+    p.add_argument("--rate", type=float, help="requests per minute (TLC demand: resample at this rate)")
+    p.add_argument("--end-time", type=float, help="stop after this many simulated seconds")
+    p.add_argument("--deliveries", type=int, help="stop after this many measured deliveries")
+    p.add_argument("--warmup", type=float, help="seconds before measurement starts")
+    p.add_argument("--speed-factor-sigma", type=float, default=0.0,
+                   help="per-edge speed factor N(1, sigma) clipped to [0.8, 1.2] (default 0: free flow)")
+    p.add_argument("--check", action="store_true", help="assert the simulation invariants at every event")
+    p.add_argument("--events", action="store_true", help="also write the full event log events.csv")
+    p.set_defaults(func=cmd_run)
+
+    for ep in sorted(entry_points(group="rsopt.commands"), key=lambda e: e.name):
+        ep.load()(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except InputError as exc:
+        print(f"rsopt: error: {exc}", file=sys.stderr)
+        return 2
+    except PolicyError as exc:
+        print(f"rsopt: policy error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("rsopt: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

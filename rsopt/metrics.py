@@ -1,0 +1,173 @@
+"""Run metrics, computed from the simulator's logs alone (pure functions, tidy tables).
+
+Times in the tables are seconds; the summary reports waiting and travel times in minutes as the paper
+does. ``WS = μ_w·W̄ + μ_y·Ȳ`` (paper eq. 3) is dimensionless: ``μ_w = ω/W_max`` with W̄ and W_max in
+the same unit.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+
+if TYPE_CHECKING:
+    from rsopt.simulator import RunResult
+
+PASSENGER_COLUMNS = [
+    "passenger", "status", "measured", "vehicle", "request_s", "pickup_s", "dropoff_s", "wait_s", "travel_s",
+    "direct_s", "detour",
+]
+
+
+def passenger_table(result: RunResult) -> pd.DataFrame:
+    """One row per requested passenger: times, waiting ``w``, travel ``y``, direct time and detour ratio.
+
+    ``direct_s`` is the free-flow shortest-path time ``d(o, r) / v`` at the carrying vehicle's nominal
+    speed (the fleet's mean speed for passengers not picked up); ``detour = travel_s / direct_s``.
+    """
+    ev = result.events
+    req = ev[ev["event"] == "request"]
+    pick = ev[ev["event"] == "pickup"].set_index("passenger")
+    drop = ev[ev["event"] == "dropoff"].set_index("passenger")
+    ids = req["passenger"].to_numpy(dtype=np.int64)
+    measured = set(result.measured)
+    speeds = result.fleet.speed
+    mean_speed = float(np.mean(speeds)) if len(speeds) else math.nan
+    rows = []
+    net = result.network
+    for i, t_req in zip(ids, req["time"].to_numpy(), strict=True):
+        vehicle = int(pick.at[i, "vehicle"]) if i in pick.index else -1
+        t_pick = float(pick.at[i, "time"]) if i in pick.index else math.nan
+        t_drop = float(drop.at[i, "time"]) if i in drop.index else math.nan
+        status = "delivered" if i in drop.index else ("onboard" if vehicle >= 0 else "waiting")
+        v = float(speeds[vehicle]) if vehicle >= 0 else mean_speed
+        direct = net.distance(result.requests.origin[i], result.requests.destination[i]) / v
+        travel = t_drop - t_pick
+        rows.append((int(i), status, i in measured, vehicle, float(t_req), t_pick, t_drop, t_pick - t_req,
+                     travel, direct, travel / direct if direct > 0 else math.nan))
+    return pd.DataFrame(rows, columns=PASSENGER_COLUMNS)
+
+
+def _stats_min(x: np.ndarray) -> dict[str, float | None]:
+    if len(x) == 0:
+        return {"mean": None, "median": None, "p95": None}
+    m = x / 60.0
+    return {"mean": float(np.mean(m)), "median": float(np.median(m)), "p95": float(np.percentile(m, 95))}
+
+
+def vehicle_table(result: RunResult) -> pd.DataFrame:
+    """Per vehicle: distance driven (total and empty) and load-time integrals over the measured window.
+
+    The window runs from the warm-up to the end of the run. Loads change only at pickups and drop-offs,
+    whose log rows carry the load after the event, and odometers are logged at every vehicle event.
+    """
+    ev = result.events
+    ev = ev[ev["vehicle"] >= 0]
+    t_lo, t_hi = result.stop.warmup, result.end_time
+    rows = []
+    for j, g in ev.groupby("vehicle", sort=True):
+        t = g["time"].to_numpy(dtype=float)
+        odo = g["odometer_m"].to_numpy(dtype=float)
+        load = g["load"].to_numpy(dtype=float)
+        # Between row k and row k+1 the vehicle carries load[k] and drives odo[k+1]-odo[k] meters.
+        dd = np.diff(odo)
+        lk = load[:-1]
+        lo = np.clip(t[:-1], t_lo, t_hi)
+        hi = np.clip(t[1:], t_lo, t_hi)
+        dt = hi - lo
+        rows.append({
+            "vehicle": int(j),
+            "distance_m": float(odo[-1] - odo[0]) if len(odo) else 0.0,
+            "empty_distance_m": float(dd[lk == 0].sum()),
+            "window_s": float(dt.sum()),
+            "occupied_s": float(dt[lk >= 1].sum()),
+            "load_time": float((dt * lk).sum()),
+        })
+    return pd.DataFrame(rows, columns=["vehicle", "distance_m", "empty_distance_m", "window_s", "occupied_s",
+                                       "load_time"])
+
+
+def summarize(result: RunResult, passengers: pd.DataFrame | None = None) -> dict[str, Any]:
+    """The run metrics: W, Y, WS, occupancy (three readings, A38), distance, decision wall times.
+
+    Every wall-clock quantity sits under the key ``"wall"``, so that comparing two runs of the same
+    seed means comparing everything else.
+    """
+    p = passenger_table(result) if passengers is None else passengers
+    obj = result.objective
+    m = p[p["measured"]]
+    w = m["wait_s"].to_numpy(dtype=float)
+    y = m["travel_s"].to_numpy(dtype=float)
+    ws = obj.mu_w * float(np.mean(w)) + obj.mu_y * float(np.mean(y)) if len(m) else None
+    vt = vehicle_table(result)
+    occupied = float(vt["occupied_s"].sum()) if len(vt) else 0.0
+    window = float(vt["window_s"].sum()) if len(vt) else 0.0
+    load_time = float(vt["load_time"].sum()) if len(vt) else 0.0
+    per_pass = _ride_occupancy(result, m)
+    d = result.decisions
+    wall = d["wall_s"].to_numpy(dtype=float) if len(d) else np.zeros(0)
+    n_events = int((result.events["event"] != "end").sum())
+    return {
+        "policy": result.policy,
+        "seed": result.seed,
+        "end_reason": result.end_reason,
+        "end_time_s": result.end_time,
+        "measured_rule": result.stop.describe(),
+        "requests": int(len(p)),
+        "delivered": int((p["status"] == "delivered").sum()),
+        "onboard_at_end": int((p["status"] == "onboard").sum()),
+        "waiting_at_end": int((p["status"] == "waiting").sum()),
+        "measured": int(len(m)),
+        "W_min": _stats_min(w),
+        "Y_min": _stats_min(y),
+        "WS": ws,
+        "omega": obj.omega,
+        "mu_w_per_s": obj.mu_w,
+        "mu_y_per_s": obj.mu_y,
+        "detour_mean": float(m["detour"].mean()) if len(m) else None,
+        "occupancy": {
+            "occupied_time_avg": load_time / occupied if occupied > 0 else None,
+            "all_time_avg": load_time / window if window > 0 else None,
+            "per_passenger_ride_avg": per_pass,
+        },
+        "distance_km": {
+            "total": float(vt["distance_m"].sum()) / 1000 if len(vt) else 0.0,
+            "empty": float(vt["empty_distance_m"].sum()) / 1000 if len(vt) else 0.0,
+        },
+        "decisions": int(len(d)),
+        "events": n_events,
+        "notes": list(result.notes),
+        "wall": {
+            "run_s": result.wall_s,
+            "decision_total_s": float(wall.sum()),
+            "decision_mean_ms": float(wall.mean() * 1e3) if len(wall) else None,
+            "decision_median_ms": float(np.median(wall) * 1e3) if len(wall) else None,
+            "decision_p95_ms": float(np.percentile(wall, 95) * 1e3) if len(wall) else None,
+            "decision_max_ms": float(wall.max() * 1e3) if len(wall) else None,
+            "events_per_s": n_events / result.wall_s if result.wall_s > 0 else None,
+        },
+    }
+
+
+def _ride_occupancy(result: RunResult, measured: pd.DataFrame) -> float | None:
+    """Mean over measured passengers of their vehicle's time-average load during their ride."""
+    if measured.empty:
+        return None
+    ev = result.events
+    ev = ev[ev["event"].isin(["pickup", "dropoff"])]
+    by_vehicle = {int(j): (g["time"].to_numpy(float), g["load"].to_numpy(float)) for j, g in ev.groupby("vehicle")}
+    vals = []
+    for _, r in measured.iterrows():
+        t, load = by_vehicle[int(r["vehicle"])]
+        a, b = float(r["pickup_s"]), float(r["dropoff_s"])
+        if b <= a:
+            continue
+        # Load after each event holds until the next event.
+        edges = np.concatenate([t, [np.inf]])
+        lo = np.clip(edges[:-1], a, b)
+        hi = np.clip(edges[1:], a, b)
+        vals.append(float(((hi - lo) * load).sum() / (b - a)))
+    return float(np.mean(vals)) if vals else None

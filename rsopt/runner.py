@@ -1,0 +1,167 @@
+"""One run of one method on one instance, and the files it leaves: the library behind ``rsopt run``."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import tempfile
+from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any, Protocol
+
+import pandas as pd
+
+from rsopt.errors import InputError
+from rsopt.methods import make_policy
+from rsopt.metrics import passenger_table, summarize
+from rsopt.model import Fleet, Objective, Requests
+from rsopt.network import RoadNetwork
+from rsopt.simulator import RunResult, StopRule, simulate
+
+VERSIONED = ("rsopt", "numpy", "scipy", "pandas", "networkx", "cvxpy", "highspy", "sumolib", "eclipse-sumo")
+
+
+class InstanceLike(Protocol):
+    """What a run needs of an instance (``instances.Instance`` provides it)."""
+
+    name: str
+    network: RoadNetwork
+    warmup_s: float
+    deliveries: int | None
+    end_time_s: float | None
+
+    def make_fleet(self, seed: int, vehicles: int | None = None, capacity: int | None = None) -> Fleet: ...
+
+    def make_requests(
+        self, seed: int, rate_per_min: float | None = None, until_s: float | None = None
+    ) -> Requests: ...
+
+    def summary(self) -> dict[str, Any]: ...
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Overrides of an instance's settings; ``None`` keeps the instance's own."""
+
+    vehicles: int | None = None
+    capacity: int | None = None
+    rate_per_min: float | None = None
+    end_time_s: float | None = None
+    deliveries: int | None = None
+    warmup_s: float | None = None
+    speed_factor_sigma: float = 0.0
+    check: bool = False
+
+    def __post_init__(self) -> None:
+        if self.vehicles is not None and self.vehicles < 0:
+            raise InputError(f"--vehicles {self.vehicles} is negative")
+        if self.capacity is not None and self.capacity < 1:
+            raise InputError(f"--capacity {self.capacity} is not >= 1")
+        if self.rate_per_min is not None and not (math.isfinite(self.rate_per_min) and self.rate_per_min > 0):
+            raise InputError(f"--rate {self.rate_per_min} is not a positive number of requests per minute")
+
+
+def stop_rule(instance: InstanceLike, opts: RunOptions) -> StopRule:
+    """The instance's stop rule with the options' overrides (an explicit end time wins over deliveries)."""
+    warmup = instance.warmup_s if opts.warmup_s is None else opts.warmup_s
+    if opts.end_time_s is not None or opts.deliveries is not None:
+        return StopRule(end_time=opts.end_time_s, deliveries=opts.deliveries, warmup=warmup)
+    return StopRule(end_time=instance.end_time_s, deliveries=instance.deliveries, warmup=warmup)
+
+
+def run(
+    instance: InstanceLike, method: str, *, seed: int, objective: Objective, opts: RunOptions | None = None
+) -> RunResult:
+    """Simulate ``method`` on ``instance``; the same arguments give the same passenger outcomes."""
+    opts = opts or RunOptions()
+    stop = stop_rule(instance, opts)
+    # Enough demand for the stop rule: up to the end time, or the safety limit for a delivery target.
+    until = stop.end_time if stop.end_time is not None else min(stop.time_limit, stop.warmup + 4 * 3600.0)
+    fleet = instance.make_fleet(seed, vehicles=opts.vehicles, capacity=opts.capacity)
+    requests = instance.make_requests(seed, rate_per_min=opts.rate_per_min, until_s=until)
+    policy = make_policy(method)
+    return simulate(
+        instance.network, fleet, requests, policy, objective, stop=stop, seed=seed, check=opts.check,
+        speed_factor_sigma=opts.speed_factor_sigma,
+    )
+
+
+def package_versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in VERSIONED:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    """Write via a temporary file and a rename, so a crash never leaves half a file behind."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_run(
+    out: Path, result: RunResult, *, instance: InstanceLike, method: str, objective: Objective,
+    opts: RunOptions, write_events: bool = False,
+) -> dict[str, Any]:
+    """Write ``passengers.csv``, ``decisions.csv`` and ``summary.json`` (and ``events.csv``) to ``out``.
+
+    Returns the summary. Wall-clock numbers are only in ``decisions.csv``'s ``wall_s`` column and the
+    summary's ``"wall"`` object; everything else is a function of the inputs and the seed.
+    """
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"--out {str(out)!r}: cannot create the folder ({exc.strerror})") from None
+    passengers = passenger_table(result)
+    summary = summarize(result, passengers)
+    summary["parameters"] = {
+        "instance": instance.name,
+        "method": method,
+        "seed": result.seed,
+        "omega": objective.omega,
+        "W_max_s": objective.w_max,
+        "Y_max_s": objective.y_max,
+        "T_s": objective.horizon_T,
+        "vehicles": len(result.fleet),
+        "capacity": sorted({int(c) for c in result.fleet.capacity}),
+        "speed_mps": sorted({float(s) for s in result.fleet.speed}),
+        "requests_generated": len(result.requests),
+        "demand_source": result.requests.source,
+        "stop": {"end_time_s": result.stop.end_time, "deliveries": result.stop.deliveries,
+                 "warmup_s": result.stop.warmup},
+        "speed_factor_sigma": opts.speed_factor_sigma,
+        "check": opts.check,
+    }
+    summary["instance"] = instance.summary()
+    summary["versions"] = package_versions()
+    _atomic_write(out / "passengers.csv", passengers.to_csv(index=False, float_format="%.6f", lineterminator="\n"))
+    _atomic_write(out / "decisions.csv", _decisions_csv(result.decisions))
+    if write_events:
+        _atomic_write(out / "events.csv", result.events.to_csv(index=False, float_format="%.6f",
+                                                              lineterminator="\n"))
+    _atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
+    return summary
+
+
+def _decisions_csv(d: pd.DataFrame) -> str:
+    return d.to_csv(index=False, float_format="%.9g", lineterminator="\n")
+
+
+def _json_default(o: Any) -> Any:
+    if hasattr(o, "item"):
+        return o.item()
+    if isinstance(o, (set, frozenset, tuple)):
+        return list(o)
+    return str(o)
