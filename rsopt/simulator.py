@@ -22,6 +22,7 @@ import math
 import time as _time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -234,7 +235,8 @@ class Simulator:
         self.rho = np.full(len(self.requests), np.nan)
         self.sigma = np.full(len(self.requests), np.nan)
         self._measured: list[int] = []
-        self._waiting: set[int] = set()
+        self._waiting: dict[int, PassengerView] = {}
+        self._onboard: dict[int, PassengerView] = {}
         notes: list[str] = []
         if len(self.fleet) == 0:
             notes.append("the fleet has no vehicles: no passenger can be served")
@@ -320,7 +322,8 @@ class Simulator:
         if tag == "request":
             i = payload[1]
             self.pas[i].state = -1
-            self._waiting.add(i)
+            dest = self.requests.destination[i] if self.dest_known else None
+            self._waiting[i] = PassengerView(i, float(self.requests.time[i]), self.requests.origin[i], dest)
             return self._log_event(t, EventKind.REQUEST, None, i, self.requests.origin[i])
         if tag == "join":
             v = self.veh[payload[1]]
@@ -366,7 +369,9 @@ class Simulator:
         v.plan.pop(0)
         bisect.insort(v.onboard, i)
         self.pas[i].state = v.id
-        self._waiting.discard(i)
+        del self._waiting[i]
+        self._onboard[i] = PassengerView(i, float(self.requests.time[i]), self.requests.origin[i],
+                                         self.requests.destination[i], v.id, t)
         self.rho[i] = t
         self._settle(v, t, point)
         ev = self._log_event(t, EventKind.PICKUP, v, i, point)
@@ -378,6 +383,7 @@ class Simulator:
         if self.check and point != self.requests.destination[i]:
             raise InvariantError(f"drop-off of {i} away from its destination")
         v.onboard.remove(i)
+        del self._onboard[i]
         drop = Stop.drop(i)
         at_target = bool(v.plan) and v.plan[0] == drop
         if drop in v.plan:
@@ -484,15 +490,10 @@ class Simulator:
                 pos, _ = self._position(v, t)
                 vehicles[v.id] = VehicleView(v.id, pos, len(v.onboard), v.capacity, v.speed,
                                              tuple(v.onboard), tuple(v.plan), v.leaving)
-        waiting: dict[int, PassengerView] = {}
-        onboard: dict[int, PassengerView] = {}
-        for i in sorted(self._waiting):
-            dest = self.requests.destination[i] if self.dest_known else None
-            waiting[i] = PassengerView(i, float(self.requests.time[i]), self.requests.origin[i], dest)
-        for i in sorted(k for v in self.veh for k in v.onboard):
-            onboard[i] = PassengerView(i, float(self.requests.time[i]), self.requests.origin[i],
-                                       self.requests.destination[i], self.pas[i].state, float(self.rho[i]))
-        return StateView(t, self.net, vehicles, waiting, onboard)
+        # Requests arrive in id order, so the waiting dict is in ascending id order already.
+        waiting = MappingProxyType(dict(self._waiting))
+        onboard = MappingProxyType({i: self._onboard[i] for i in sorted(self._onboard)})
+        return StateView(t, self.net, MappingProxyType(vehicles), waiting, onboard)
 
     def _decide(self, t: float, batch: list[Event]) -> None:
         view = self._view(t)
@@ -518,6 +519,8 @@ class Simulator:
             if not isinstance(j, (int, np.integer)) or not (0 <= j < len(self.veh)) or not self.veh[j].active:
                 raise PolicyError(f"policy {name!r}: control for vehicle {j!r}, which is not in service")
             new_plans[int(j)] = tuple(plan)
+        for j, plan in new_plans.items():
+            self._validate_plan(name, self.veh[j], plan)
         holder: dict[int, int] = {}
         for v in self.veh:
             plan = new_plans.get(v.id, tuple(v.plan)) if v.active else ()
@@ -527,8 +530,6 @@ class Simulator:
                         raise PolicyError(f"policy {name!r}: vehicles {holder[s.passenger]} and {v.id} "
                                           f"both plan pick {s.passenger}")
                     holder[s.passenger] = v.id
-        for j, plan in new_plans.items():
-            self._validate_plan(name, self.veh[j], plan)
         for j, plan in new_plans.items():
             self.veh[j].plan = list(plan)
         if d.wake_at is not None:
@@ -585,7 +586,7 @@ class Simulator:
                     if self.pas[s.passenger].state != -1:
                         raise InvariantError(f"t={t}: vehicle {v.id} targets non-waiting {s.passenger}")
                     targets[s.passenger] = v.id
-        if on != sum(1 for p in self.pas if p.state >= 0):
+        if on != len(self._onboard):
             raise InvariantError(f"t={t}: onboard count differs from the passengers in vehicles")
 
 
