@@ -29,9 +29,7 @@ def random_point(net: RoadNetwork, rng: np.random.Generator) -> Point:
 
 
 def random_requests(net: RoadNetwork, rng: np.random.Generator, n: int, horizon: float) -> Requests:
-    t = np.sort(rng.uniform(0, horizon, n))
-    t[rng.random(n) < 0.1] = np.round(t[rng.random(n) < 0.1].mean() if n else 0.0)  # some equal times
-    t = np.sort(t)
+    t = np.round(np.sort(rng.uniform(0, horizon, n)))  # whole seconds, so that some times coincide
     return Requests(t, tuple(random_point(net, rng) for _ in range(n)),
                     tuple(random_point(net, rng) for _ in range(n)), source="random")
 

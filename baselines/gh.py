@@ -1,0 +1,175 @@
+"""The paper's greedy insertion heuristic GH (Section V; spec §5, A37).
+
+Each vehicle executes a stop sequence. A new request ``i`` (α) is inserted as ``pick i`` at the
+cheapest position of every vehicle's sequence, the cost being the increase of ``J_j`` (weighted
+waiting and travel of everyone in the sequence, ``i`` included) under capacity at every stop; the
+cheapest vehicle gets it (ties: lowest vehicle id, then lowest position) and the assignment is never
+revised. At a pickup (π) the now known destination is inserted as ``drop i`` the same way into the
+vehicle's remaining sequence. Requests that fit no vehicle wait in a FIFO queue and are retried when
+capacity may have freed up.
+
+The sequences are always rebuilt from the plans in the state view: the simulator removes stops as
+they are executed (pass-by drop-offs included, A32), so a private copy could drift. The only private
+state is the queue.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from baselines.insertion import cheapest_insertion, first_minimum, insert_drop, missing_drops, stop_table
+from rsopt.errors import InputError
+from rsopt.model import Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop
+
+
+@dataclass(frozen=True)
+class GreedyInsertionConfig:
+    """Settings of GH.
+
+    Attributes
+    ----------
+    retry_on
+        Event kinds at which queued requests are retried. The spec names δ (a seat frees up); the
+        default adds π (the inserted drop frees a seat later in the sequence) and β (a vehicle joins
+        idle). ``(EventKind.DROPOFF,)`` is the spec's literal reading.
+    """
+
+    retry_on: tuple[EventKind, ...] = (EventKind.DROPOFF, EventKind.PICKUP, EventKind.JOIN)
+
+    def __post_init__(self) -> None:
+        kinds = []
+        for k in self.retry_on:
+            try:
+                kinds.append(EventKind(k))
+            except ValueError:
+                raise InputError(f"gh: retry_on entry {k!r} is not an event kind") from None
+        if EventKind.REQUEST in kinds:
+            raise InputError("gh: retry_on must not contain REQUEST (a request is tried on arrival)")
+        object.__setattr__(self, "retry_on", tuple(sorted(set(kinds))))
+
+
+@dataclass(frozen=True)
+class PickChoice:
+    """Where GH would put ``pick i``: vehicle, position in its plan, cost increase, new plan."""
+
+    vehicle: int
+    position: int
+    delta: float
+    plan: Plan
+    evaluated: int
+
+
+def best_pick_insertion(
+    state: StateView, plans: dict[int, Plan], passenger: int, objective: Objective
+) -> tuple[PickChoice | None, int]:
+    """Cheapest insertion of ``pick passenger`` over all vehicles, and how many positions were tried.
+
+    Vehicles that are leaving take no new requests. Ties: lowest vehicle id, then lowest position.
+    """
+    pick = Stop.pick(passenger)
+    found: list[PickChoice] = []
+    evaluated = 0
+    for j in sorted(state.vehicles):
+        if state.vehicles[j].leaving:
+            continue
+        plan = plans[j]
+        table = stop_table(state, j, (*plan, pick), objective)
+        ins = cheapest_insertion(table, np.arange(len(plan)), len(plan))
+        evaluated += len(plan) + 1
+        if ins is not None:
+            found.append(PickChoice(j, ins.position, ins.delta, table.plan(ins.sequence), ins.evaluated))
+    if not found:
+        return None, evaluated
+    k = first_minimum(np.array([c.delta for c in found]))
+    return found[k], evaluated
+
+
+class GreedyInsertionPolicy:
+    """GH as a dispatch policy (method name ``gh``).
+
+    Parameters
+    ----------
+    config
+        Settings; the defaults follow spec §5 with the retry events noted in
+        :class:`GreedyInsertionConfig`.
+    """
+
+    name = "gh"
+    node_arrival_epochs = False
+
+    def __init__(self, config: GreedyInsertionConfig | None = None) -> None:
+        self.config = config if config is not None else GreedyInsertionConfig()
+        self._objective: Objective | None = None
+        self._queue: list[int] = []
+
+    @property
+    def queue(self) -> tuple[int, ...]:
+        """Requests waiting for a vehicle with room, first come first."""
+        return tuple(self._queue)
+
+    def start(self, setup: RunSetup) -> None:
+        self._objective = setup.objective
+        self._queue = []
+
+    def decide(self, state: StateView, events: Sequence[Event]) -> Decision | None:
+        if self._objective is None:
+            raise InputError("gh: decide() called before start()")
+        obj = self._objective
+        plans = {j: v.plan for j, v in state.vehicles.items()}
+        drops = picks = retried = queued = evaluated = 0
+
+        # π: the destination is now known; insert the drop into the remaining sequence.
+        for j, i in missing_drops(state, plans):
+            ins = insert_drop(state, j, plans[j], i, obj)
+            plans[j] = (*plans[j][: ins.position], Stop.drop(i), *plans[j][ins.position :])
+            drops += 1
+            evaluated += ins.evaluated
+
+        # The queue holds only requests still waiting; earlier ones are retried first (FIFO).
+        self._queue = [i for i in self._queue if i in state.waiting]
+        kinds = {e.kind for e in events}
+        if self._queue and kinds.intersection(self.config.retry_on):
+            still: list[int] = []
+            for i in self._queue:
+                choice, n = best_pick_insertion(state, plans, i, obj)
+                evaluated += n
+                retried += 1
+                if choice is None:
+                    still.append(i)
+                else:
+                    plans[choice.vehicle] = choice.plan
+                    picks += 1
+            self._queue = still
+
+        new = sorted({e.passenger for e in events if e.kind is EventKind.REQUEST})
+        for i in new:
+            if i not in state.waiting or i in self._queue:
+                continue
+            choice, n = best_pick_insertion(state, plans, i, obj)
+            evaluated += n
+            if choice is None:
+                self._queue.append(i)
+                queued += 1
+            else:
+                plans[choice.vehicle] = choice.plan
+                picks += 1
+
+        if not (new or retried or drops):
+            return None
+        controls = {j: p for j, p in plans.items() if p != state.vehicles[j].plan}
+        kind = "insert-pick" if new else ("retry" if retried else "insert-drop")
+        return Decision(
+            controls=controls,
+            kind=kind,
+            stats={
+                "candidates": evaluated,
+                "picks_inserted": picks,
+                "drops_inserted": drops,
+                "retried": retried,
+                "queued": queued,
+                "queue": len(self._queue),
+            },
+        )
