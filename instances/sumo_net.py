@@ -1,0 +1,227 @@
+"""The SUMO adapter: road networks from SUMO ``.net.xml[.gz]`` files and from OpenStreetMap XML.
+
+sumolib objects never leave this module: a SUMO network is read once into plain arrays and handed to
+:func:`rsopt.network.build_network`, which keeps the largest strongly connected component.
+
+The graph is junction-level: one edge per SUMO edge, internal (junction) edges dropped, lane-to-lane
+connections (turn restrictions) ignored, as the spec's graph ``G=(N,E)`` has no turns.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from rsopt.errors import InputError
+from rsopt.network import GeoReference, RoadNetwork, build_network
+
+#: netconvert options of the shipped Ann Arbor network (``instances/data/ATTRIBUTION.md``), so a
+#: user's OSM extract becomes a network built the same way.
+NETCONVERT_OPTIONS: tuple[str, ...] = (
+    "--geometry.remove",
+    "--roundabouts.guess",
+    "--ramps.guess",
+    "--junctions.join",
+    "--tls.guess-signals",
+    "--tls.discard-simple",
+    "--tls.join",
+    "--output.street-names",
+    "--keep-edges.by-vclass",
+    "passenger",
+    "--remove-edges.isolated",
+)
+
+SUMO_SUFFIXES = (".net.xml", ".net.xml.gz")
+OSM_SUFFIXES = (".osm", ".osm.xml", ".osm.xml.gz", ".osm.gz")
+
+#: Smallest useful largest strongly connected component of a file network: below this a fleet has
+#: nowhere to go, and the file is most likely the wrong one.
+MIN_SCC_NODES = 4
+
+#: Keeps a junction (by its planar coordinates) in a cut; ``None`` keeps all.
+KeepXY = Callable[[np.ndarray], np.ndarray]
+
+
+def _has_suffix(path: Path, suffixes: tuple[str, ...]) -> bool:
+    name = path.name.lower()
+    return any(name.endswith(s) for s in suffixes)
+
+
+def sumo_home() -> Path:
+    """The ``sumo`` package's directory (what ``sumo.SUMO_HOME`` holds).
+
+    Found without importing ``sumo``, whose import rewrites ``os.environ`` (SUMO_HOME, PROJ_LIB) for
+    the whole process.
+    """
+    spec = importlib.util.find_spec("sumo")
+    if spec is None or spec.origin is None:
+        raise InputError("netconvert: the eclipse-sumo package is not installed (pip install eclipse-sumo)")
+    return Path(spec.origin).parent
+
+
+def sumo_env() -> dict[str, str]:
+    """Environment for SUMO tools: SUMO_HOME, and PROJ_LIB on the package's own proj data."""
+    home = sumo_home()
+    env = dict(os.environ)
+    env["SUMO_HOME"] = str(home)
+    env["PROJ_LIB"] = env["PROJ_DATA"] = str(home / "data" / "proj")
+    return env
+
+
+def _first_line(text: str) -> str:
+    for line in text.splitlines():
+        if line.strip():
+            return line.strip()[:200]
+    return ""
+
+
+def read_sumo_network(
+    path: str | Path,
+    *,
+    name: str | None = None,
+    vclass: str = "passenger",
+    keep_xy: KeepXY | None = None,
+    area: str = "the area",
+    min_scc_nodes: int = MIN_SCC_NODES,
+) -> RoadNetwork:
+    """Read a SUMO network into a :class:`~rsopt.network.RoadNetwork`.
+
+    Parameters
+    ----------
+    path
+        A ``.net.xml`` or ``.net.xml.gz`` file.
+    name
+        Network name; the file name without its suffixes by default.
+    vclass
+        Only edges with a lane open to this SUMO vehicle class are kept.
+    keep_xy
+        Cut: maps junction coordinates, shape ``(n, 2)``, to a boolean mask of junctions to keep;
+        an edge is kept when both its ends are.
+    area
+        What ``keep_xy`` keeps, for the drop report.
+    min_scc_nodes
+        Fewer junctions in the largest strongly connected component is an error.
+
+    Returns
+    -------
+    RoadNetwork
+        Restricted to the largest strongly connected component, with a report of what was dropped.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"network file {str(path)!r}: no such file")
+    if not _has_suffix(path, SUMO_SUFFIXES):
+        raise InputError(f"network file {str(path)!r}: not a SUMO network (.net.xml or .net.xml.gz)")
+    import sumolib  # deferred: a few hundred ms, only needed for file networks
+
+    try:
+        net = sumolib.net.readNet(str(path), withInternal=False)
+    except Exception as exc:  # lxml, sax, gzip and sumolib's own KeyErrors all mean a corrupt file
+        detail = _first_line(str(exc)) or type(exc).__name__
+        raise InputError(f"network file {str(path)!r}: not a readable SUMO network ({detail})") from None
+    nodes = net.getNodes()
+    edges = net.getEdges(withInternal=False)
+    if not nodes or not edges:
+        raise InputError(f"network file {str(path)!r}: no junctions or no edges")
+
+    node_ids = [nd.getID() for nd in nodes]
+    index = {nid: i for i, nid in enumerate(node_ids)}
+    xy = np.array([nd.getCoord()[:2] for nd in nodes], dtype=np.float64)
+    keep_node = np.ones(len(nodes), dtype=bool) if keep_xy is None else np.asarray(keep_xy(xy), dtype=bool)
+
+    rows: list[tuple[str, int, int, float, float]] = []
+    shapes: list[np.ndarray] = []
+    n_vclass = n_cut = 0
+    for e in edges:
+        if not e.allows(vclass):
+            n_vclass += 1
+            continue
+        f, t = index[e.getFromNode().getID()], index[e.getToNode().getID()]
+        if not (keep_node[f] and keep_node[t]):
+            n_cut += 1
+            continue
+        speed = float(e.getSpeed())
+        rows.append((e.getID(), f, t, float(e.getLength()), speed if speed > 0 else float("inf")))
+        shapes.append(np.asarray(e.getShape(), dtype=np.float64).reshape(-1, 2))
+    drops: list[tuple[str, int]] = [(f"not open to {vclass}", n_vclass)]
+    if keep_xy is not None:
+        drops.append((f"outside {area}", n_cut))
+    if not rows:
+        raise InputError(f"network file {str(path)!r}: no edge open to {vclass}")
+
+    geo = _geo_reference(net)
+    try:
+        return build_network(
+            name or _stem(path), node_ids, xy, rows, edge_shapes=shapes, geo=geo,
+            min_scc_nodes=min_scc_nodes, extra_drops=tuple(drops),
+        )
+    except InputError as exc:
+        raise InputError(f"network file {str(path)!r}: {exc}") from None
+
+
+def _geo_reference(net: object) -> GeoReference | None:
+    loc = getattr(net, "_location", {})
+    proj = loc.get("projParameter", "!")
+    if not proj or proj == "!":
+        return None
+    off = tuple(float(v) for v in loc["netOffset"].split(","))
+    bounds = tuple(float(v) for v in loc["origBoundary"].split(","))
+    return GeoReference(proj_params=proj, net_offset=(off[0], off[1]),
+                        lonlat_bounds=(bounds[0], bounds[1], bounds[2], bounds[3]))
+
+
+def _stem(path: Path) -> str:
+    name = path.name
+    for suffix in sorted(SUMO_SUFFIXES + OSM_SUFFIXES, key=len, reverse=True):
+        if name.lower().endswith(suffix):
+            return name[: -len(suffix)]
+    return path.stem
+
+
+def convert_osm(osm_path: str | Path, out_path: str | Path, *, timeout_s: float = 600.0) -> Path:
+    """Convert an OpenStreetMap XML file to a SUMO network with netconvert (:data:`NETCONVERT_OPTIONS`)."""
+    osm_path, out_path = Path(osm_path), Path(out_path)
+    if not osm_path.is_file():
+        raise InputError(f"OSM file {str(osm_path)!r}: no such file")
+    exe = sumo_home() / "bin" / "netconvert"
+    cmd = [str(exe), "--osm-files", str(osm_path), "-o", str(out_path), *NETCONVERT_OPTIONS]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=sumo_env(), timeout=timeout_s,
+                              check=False)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise InputError(f"OSM file {str(osm_path)!r}: netconvert could not run ({exc})") from None
+    if proc.returncode != 0 or not out_path.is_file():
+        errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("Error")]
+        detail = _first_line(errors[0] if errors else proc.stderr) or f"exit code {proc.returncode}"
+        raise InputError(f"OSM file {str(osm_path)!r}: netconvert failed ({detail})")
+    return out_path
+
+
+def read_osm_network(path: str | Path, *, name: str | None = None, **kwargs: object) -> RoadNetwork:
+    """Convert an OSM XML file with netconvert into a temporary folder, then read it as SUMO's."""
+    path = Path(path)
+    with tempfile.TemporaryDirectory(prefix="rsopt-netconvert-") as tmp:
+        out = convert_osm(path, Path(tmp) / "converted.net.xml")
+        try:
+            return read_sumo_network(out, name=name or _stem(path), **kwargs)  # type: ignore[arg-type]
+        except InputError as exc:
+            # Name the user's file, not the temporary one.
+            raise InputError(str(exc).replace(str(out), str(path))) from None
+
+
+def load_network(path: str | Path, *, name: str | None = None) -> RoadNetwork:
+    """A SUMO (``.net.xml[.gz]``) or OSM (``.osm``, ``.osm.xml``, ``.osm.xml.gz``) file, by its suffix."""
+    path = Path(path)
+    if _has_suffix(path, SUMO_SUFFIXES):
+        return read_sumo_network(path, name=name)
+    if _has_suffix(path, OSM_SUFFIXES):
+        return read_osm_network(path, name=name)
+    raise InputError(
+        f"network file {str(path)!r}: unknown type (expected .net.xml, .net.xml.gz, .osm, .osm.xml or .osm.xml.gz)"
+    )
