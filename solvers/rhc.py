@@ -1,0 +1,171 @@
+"""The event-driven RHC dispatch policy of Chen & Cassandras (paper §IV, spec §2).
+
+At every decision epoch the policy either runs the threshold rule (a batch of new requests only,
+eq. 28) or the full solve: build the subproblem of Algorithm 1 (:mod:`solvers.rhc_build`), solve it
+exactly with a registered subproblem solver, and send every vehicle whose target changes a plan of
+length 0 (IDLE) or 1, asking for a wake-up at ``t_k + H_k`` (A5).
+
+Three methods are registered: ``rhc-enum`` (the paper's enumeration), ``rhc-milp`` (cvxpy + HiGHS)
+and ``rhc`` (the exact assignment solver). They differ only in the solver, so they take the same
+decisions (the tests check it with ``lexmin``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+
+from rsopt.errors import InputError, PolicyError
+from rsopt.model import IDLE, Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop, round_time
+from solvers.rhc_build import build_subproblem, make_context, threshold_rule
+from solvers.rhc_params import RHCParams
+from solvers.subproblem import SolveStatus, SubproblemSolver
+
+#: Method name of each solver name.
+METHOD_NAMES = {"enum": "rhc-enum", "milp": "rhc-milp", "fast": "rhc"}
+
+
+def _registered_solvers() -> dict[str, Callable[..., SubproblemSolver]]:
+    from solvers.registry import load_solvers
+
+    return dict(load_solvers())
+
+
+class RHCPolicy:
+    """Event-driven receding horizon control (Algorithm 1 with the threshold rule).
+
+    Parameters
+    ----------
+    params
+        Controller parameters; defaults to :class:`RHCParams` ().
+    solver
+        Name of a registered subproblem solver (``"enum"``, ``"milp"``, ``"fast"``) or a solver
+        object implementing :class:`~solvers.subproblem.SubproblemSolver`.
+    """
+
+    def __init__(self, params: RHCParams | None = None, solver: str | SubproblemSolver = "fast") -> None:
+        self.params = RHCParams() if params is None else params
+        if not isinstance(self.params, RHCParams):
+            raise InputError(f"RHC params {params!r} is not an RHCParams")
+        self.node_arrival_epochs = self.params.replan_on_zeta
+        self._given: SubproblemSolver | None = None  # a solver object passed in, kept across runs
+        if isinstance(solver, str):
+            self._solver_name = solver
+            self.name = METHOD_NAMES.get(solver, f"rhc-{solver}")
+        else:
+            if not callable(getattr(solver, "solve", None)):
+                raise InputError(f"RHC solver {solver!r} has no solve method")
+            self._given = solver
+            self._solver_name = str(getattr(solver, "name", type(solver).__name__))
+            self.name = f"rhc-{self._solver_name}"
+        self._solver: SubproblemSolver | None = self._given
+        self._objective: Objective | None = None
+        self._pending_wake = math.inf  # the κ last asked for (the simulator keeps only the latest)
+
+    # ------------------------------------------------------------------ Policy protocol
+    def start(self, setup: RunSetup) -> None:
+        """Read the run's objective, check ``D`` on its network, and build the solver."""
+        self._objective = setup.objective
+        self._pending_wake = math.inf
+        self.params.distance_scale(setup.network)
+        self._solver = self._given if self._given is not None else self._make_solver()
+
+    def _make_solver(self) -> SubproblemSolver:
+        factories = _registered_solvers()
+        factory = factories.get(self._solver_name)
+        if factory is None:
+            raise InputError(f"RHC solver {self._solver_name!r} unknown; known: {', '.join(sorted(factories))}")
+        if self._solver_name == "enum":
+            return factory(limit=self.params.enum_limit)
+        return factory()
+
+    def decide(self, state: StateView, events: Sequence[Event]) -> Decision | None:
+        """Threshold rule for a batch of requests only (while a κ is pending); else the full solve."""
+        if self._objective is None:
+            raise PolicyError(f"policy {self.name!r}: decide() called before start()")
+        if events and all(e.kind is EventKind.REQUEST for e in events):
+            if state.time < self._pending_wake < math.inf:
+                return self._threshold(state, [e.passenger for e in events])
+            # No κ is pending: the last full solve found nothing to serve (H = ∞) and the fleet is
+            # idle. The threshold rule alone could leave a far request waiting for an event that
+            # never comes, so these requests open a new RHC iteration instead (docs/formulation.md).
+            return self._full(state, self._objective, trigger="request-idle")
+        return self._full(state, self._objective, trigger="event")
+
+    # ------------------------------------------------------------------ the two kinds of epoch
+    def _threshold(self, state: StateView, passengers: list[int]) -> Decision:
+        assert self._objective is not None
+        t0 = time.perf_counter()
+        ctx = make_context(state, self.params, self._objective)
+        steps, changed = threshold_rule(ctx, passengers, self.params.theta)
+        controls: dict[int, Plan] = {j: (stop,) for j, stop in changed.items()}
+        deltas = [s.delta for s in steps if s.vehicle >= 0]
+        stats = {
+            "new_passengers": len(steps),
+            "switches": sum(s.switched for s in steps),
+            "delta_max": max(deltas) if deltas else math.nan,
+            "deltas": ";".join(f"{s.passenger}:{s.vehicle}:{s.delta:+.4f}" for s in steps),
+            "build_s": time.perf_counter() - t0,
+        }
+        return Decision(controls, wake_at=None, kind="threshold", stats=stats)
+
+    def _full(self, state: StateView, objective: Objective, *, trigger: str) -> Decision:
+        assert self._solver is not None
+        t0 = time.perf_counter()
+        sp, info = build_subproblem(state, self.params, objective)
+        t1 = time.perf_counter()
+        sol = self._solver.solve(sp, lexmin=self.params.lexmin)
+        t2 = time.perf_counter()
+        if sol.status is not SolveStatus.OPTIMAL:
+            raise PolicyError(
+                f"policy {self.name!r}: solver {self._solver_name!r} returned {sol.status.value} at t={state.time}"
+            )
+        controls: dict[int, Plan] = {}
+        for k, j in enumerate(sp.vehicles):
+            c = int(sol.choice[k])
+            if c < 0:
+                plan: Plan = IDLE
+            else:
+                i = int(sp.pair_passenger[c])
+                plan = (Stop.drop(i),) if int(sp.pair_kind[c]) == 0 else (Stop.pick(i),)
+            if tuple(state.vehicles[int(j)].plan) != plan:
+                controls[int(j)] = plan
+        stats = dict(sp.describe())
+        stats.update(
+            {
+                "H_k": info.H,
+                "objective": float(sol.value),
+                "changes": len(controls),
+                "build_s": t1 - t0,
+                "solve_s": t2 - t1,
+                "solver": self._solver_name,
+                "trigger": trigger,
+            }
+        )
+        self._pending_wake = wake_time(state.time, info.H)
+        return Decision(controls, wake_at=self._pending_wake, kind="full", stats=stats)
+
+
+def wake_time(t: float, H: float) -> float:
+    """``t + H`` on the simulator's 1e-6 s grid, never at ``t`` itself; ``inf`` when ``H`` is."""
+    if not math.isfinite(H):
+        return math.inf
+    w = round_time(t + H)
+    # A horizon under the 1e-6 s grid would wake at t itself, which the simulator refuses.
+    return w if w > t else round_time(t) + 1e-6
+
+
+def make_rhc_enum() -> RHCPolicy:
+    """``rhc-enum``: RHC with the exhaustive enumeration of the paper."""
+    return RHCPolicy(RHCParams(), solver="enum")
+
+
+def make_rhc_milp() -> RHCPolicy:
+    """``rhc-milp``: RHC with the MILP of spec §3 (cvxpy + HiGHS)."""
+    return RHCPolicy(RHCParams(), solver="milp")
+
+
+def make_rhc() -> RHCPolicy:
+    """``rhc``: RHC with the exact assignment solver (the fast path)."""
+    return RHCPolicy(RHCParams(), solver="fast")

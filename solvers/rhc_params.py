@@ -1,0 +1,131 @@
+"""Parameters of the event-driven RHC controller (spec §2, ambiguity register A1-A31).
+
+The objective's weights and bounds (``ω``, ``W_max``, ``Y_max``, ``T``) are *not* held here: they
+live in :class:`rsopt.model.Objective`, the one source of truth the simulator and the metrics read
+too, and the controller receives it in ``start(setup)``. :class:`RHCParams` holds only what is the
+controller's own.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, replace
+from typing import Any
+
+from rsopt.errors import InputError
+from rsopt.model import Objective
+from rsopt.network import RoadNetwork
+from solvers.subproblem import RewardMode
+
+DISCOUNT_MODES = ("exp", "none")
+
+
+@dataclass(frozen=True)
+class RHCParams:
+    """The RHC controller's parameters, validated at construction.
+
+    Parameters
+    ----------
+    mu
+        Weight of the distance term in the travel value ``V`` (eq. 13-14); independent of ``ω`` (A14).
+    D_m
+        Distance normaliser ``D`` of the travel value, in meters (A8); ``None`` means the network's
+        diameter (the paper's own definition, whose Ann Arbor value is 3000 m).
+    theta
+        Threshold ``Θ`` of the switching rule for new requests (eq. 28).
+    gamma
+        ``Γ`` of the relative responsibility function (eq. 22, A25); in ``[0, 0.5)``.
+    b
+        Size of a passenger's vehicle neighbourhood ``B_l`` (A24); ``b >= 2``.
+    discount
+        ``"exp"``: ``λ(Δ) = exp(-Δ/Λ)``; ``"none"``: ``λ ≡ 1`` (A29).
+    discount_scale
+        ``Λ`` in seconds; ``None`` means the objective's ``T`` (A29).
+    reward_mode
+        R2 (every vehicle's first target earns its reward, default) or R1 (only the earliest), A19.
+    replan_on_zeta
+        Whether node arrivals (ζ) are decision epochs (A1).
+    sticky_target
+        Keep a vehicle's current target in its active set when it is still feasible (A12).
+    enum_limit
+        Largest number of joint choices the enumeration solver may visit (``rhc-enum``).
+    lexmin
+        Ask the solver for the lexicographic-minimum optimal decision (spec §3); tests use it.
+    """
+
+    mu: float = 0.5
+    D_m: float | None = 3000.0
+    theta: float = 0.3
+    gamma: float = 0.2
+    b: int = 3
+    discount: str = "exp"
+    discount_scale: float | None = None
+    reward_mode: RewardMode | str = RewardMode.R2
+    replan_on_zeta: bool = True
+    sticky_target: bool = False
+    enum_limit: int = 2_000_000
+    lexmin: bool = False
+
+    def __post_init__(self) -> None:
+        if not _real(self.mu) or not 0.0 <= self.mu <= 1.0:
+            raise InputError(f"RHC mu {self.mu!r} is not in [0, 1]")
+        if self.D_m is not None and not (_real(self.D_m) and math.isfinite(self.D_m) and self.D_m > 0):
+            raise InputError(f"RHC D_m {self.D_m!r} is not a positive number of meters (or None)")
+        if not (_real(self.theta) and math.isfinite(self.theta) and self.theta >= 0):
+            raise InputError(f"RHC theta {self.theta!r} is not a finite number >= 0")
+        if not _real(self.gamma) or not 0.0 <= self.gamma < 0.5:
+            raise InputError(f"RHC gamma {self.gamma!r} is not in [0, 0.5)")
+        if not _integer(self.b) or self.b < 2:
+            raise InputError(f"RHC b {self.b!r} is not an integer >= 2 (b = 1 makes every p zero)")
+        object.__setattr__(self, "b", int(self.b))
+        if self.discount not in DISCOUNT_MODES:
+            raise InputError(f"RHC discount {self.discount!r} is not one of {', '.join(DISCOUNT_MODES)}")
+        if self.discount_scale is not None and not (
+            _real(self.discount_scale) and math.isfinite(self.discount_scale) and self.discount_scale > 0
+        ):
+            raise InputError(f"RHC discount_scale {self.discount_scale!r} is not a positive number of seconds")
+        try:
+            mode = RewardMode(self.reward_mode)
+        except ValueError:
+            raise InputError(
+                f"RHC reward_mode {self.reward_mode!r} is not one of {', '.join(m.value for m in RewardMode)}"
+            ) from None
+        object.__setattr__(self, "reward_mode", mode)
+        for name in ("replan_on_zeta", "sticky_target", "lexmin"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"RHC {name} {getattr(self, name)!r} is not true or false")
+        if not _integer(self.enum_limit) or self.enum_limit < 1:
+            raise InputError(f"RHC enum_limit {self.enum_limit!r} is not an integer >= 1")
+        object.__setattr__(self, "enum_limit", int(self.enum_limit))
+
+    @property
+    def mode(self) -> RewardMode:
+        """The reward mode as the enum (``reward_mode`` accepts its string value too)."""
+        return RewardMode(self.reward_mode)
+
+    def distance_scale(self, network: RoadNetwork) -> float:
+        """``D`` in meters: ``D_m``, or the network's diameter when ``D_m`` is ``None``."""
+        if self.D_m is not None:
+            return float(self.D_m)
+        if not network.diameter > 0:
+            raise InputError(f"RHC D_m: network {network.name!r} has diameter 0, give D_m explicitly")
+        return float(network.diameter)
+
+    def discount_length(self, objective: Objective) -> float:
+        """``Λ`` in seconds (``inf`` when the discount is off, so ``exp(-Δ/Λ) = 1``)."""
+        if self.discount == "none":
+            return math.inf
+        return float(self.discount_scale) if self.discount_scale is not None else float(objective.horizon_T)
+
+    def replace(self, **changes: Any) -> RHCParams:
+        """A copy with some fields changed, validated again."""
+        return replace(self, **changes)
+
+
+def _real(x: object) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, bool) and not math.isnan(float(x))
+
+
+def _integer(x: object) -> bool:
+    return isinstance(x, numbers.Integral) and not isinstance(x, bool)
