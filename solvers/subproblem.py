@@ -213,3 +213,56 @@ def register_solver(name: str) -> Callable[[Callable[[], SubproblemSolver]], Cal
         return factory
 
     return deco
+
+
+#: Marks a vehicle whose option is not fixed, in the ``fixed`` arrays of :func:`lexmin_by_fixing`.
+FREE = -2
+
+
+def lexmin_by_fixing(
+    problem: Subproblem,
+    solve_fixed: Callable[[np.ndarray], tuple[float, np.ndarray | None]],
+    incumbent: np.ndarray,
+    best: float,
+) -> tuple[np.ndarray, float, int]:
+    """Spec §3 fix-and-resolve: the lexicographic-minimum choice among those within ``ε`` of ``best``.
+
+    For each vehicle in index order, its options are tried in key order (pairs in stored order, then
+    IDLE), each fixed on top of the earlier fixes, and the first whose optimum under the fixes is
+    ``>= best - ε`` is kept. Options after the incumbent's are never tried (the incumbent satisfies
+    the fixes and is within ``ε``, so its option qualifies), and the incumbent moves to every accepted
+    re-solve; this gives the spec's answer with fewer re-solves.
+
+    Parameters
+    ----------
+    problem
+        The subproblem.
+    solve_fixed
+        Exact optimum under fixes: given ``fixed`` (per vehicle a pair index, ``-1`` for IDLE or
+        :data:`FREE`) returns ``(value, choice)``, with ``choice`` None when the fixes are infeasible.
+    incumbent, best
+        An optimal choice and its value.
+
+    Returns
+    -------
+    choice, value, resolves
+        The lexicographic-minimum optimal choice, its value, and how many re-solves it took.
+    """
+    threshold = best - tolerance(best)
+    fixed = np.full(problem.n_vehicles, FREE, dtype=np.int64)
+    incumbent = np.asarray(incumbent, dtype=np.int64).copy()
+    value = best
+    resolves = 0
+    for j in range(problem.n_vehicles):
+        start = int(problem.pair_offset[j])
+        stop = start + int(problem.options[j]) - 1 if incumbent[j] < 0 else int(incumbent[j])
+        for k in range(start, stop):
+            fixed[j] = k
+            resolves += 1
+            val, choice = solve_fixed(fixed)
+            if choice is not None and val >= threshold:
+                incumbent, value = np.asarray(choice, dtype=np.int64).copy(), val
+                break
+        else:
+            fixed[j] = incumbent[j]
+    return incumbent, value, resolves

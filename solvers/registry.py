@@ -1,0 +1,17 @@
+"""Every subproblem solver, by name, without knowing which module defines it."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from solvers.subproblem import SOLVERS, SubproblemSolver
+
+
+def load_solvers() -> dict[str, Callable[[], SubproblemSolver]]:
+    """Import the solver modules (each registers itself) and return the registry :data:`SOLVERS`."""
+    # Imported for their registration side effect; importing twice is a no-op.
+    import solvers.assignment  # noqa: F401
+    import solvers.enumeration  # noqa: F401
+    import solvers.milp  # noqa: F401
+
+    return SOLVERS
