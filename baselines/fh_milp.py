@@ -32,7 +32,10 @@ import scipy.sparse as sp
 from baselines.insertion import EPS_REL, evaluate, fill, insert_drop, interleavings, missing_drops, stop_table
 from rsopt.errors import InputError
 from rsopt.model import Decision, Event, Objective, Plan, RunSetup, StateView, Stop, StopKind, round_time
+from rsopt.native import start_highs_quietly
 from solvers.subproblem import SolveStatus
+
+start_highs_quietly()
 
 #: cvxpy's statuses mapped to the project's own, at the one point where they enter.
 _STATUS = {

@@ -30,6 +30,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from rsopt.native import start_highs_quietly
 from solvers.subproblem import (
     RewardMode,
     Solution,
@@ -38,6 +39,8 @@ from solvers.subproblem import (
     lexmin_by_fixing,
     register_solver,
 )
+
+start_highs_quietly()
 
 #: cvxpy statuses that can enter here, mapped to the project's own.
 _STATUS = {

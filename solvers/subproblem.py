@@ -173,8 +173,15 @@ class Subproblem:
             "sp_vehicles": self.n_vehicles,
             "sp_pairs": self.n_pairs,
             "sp_options": int(self.options.sum()),
-            "sp_joint_choices": self.joint_choices,
+            # An exact int up to 2**63; beyond, a float (inf past 1.8e308): logs need a number, not 400 digits.
+            "sp_joint_choices": _loggable(self.joint_choices),
         }
+
+
+def _loggable(n: int) -> int | float:
+    if n.bit_length() < 63:
+        return n
+    return float(n) if n.bit_length() < 1024 else math.inf
 
 
 @dataclass(frozen=True)
