@@ -142,6 +142,12 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     cases, origin = capture(inst, args.cases, args.seed, vehicles=args.vehicles)
     capture_s = time.perf_counter() - t0
+    if args.save:
+        from solvers.random_subproblems import save_cases
+
+        small = [c for c in cases if c.joint_choices <= args.save_max_joint]
+        save_cases(args.save, [dataclasses.replace(c, reward_mode=m) for m in modes for c in small])
+        print(f"saved {len(small)} subproblems x {len(modes)} mode(s) to {args.save}")
     res = crosscheck(cases, modes, dict(load_solvers()))
     sizes = np.array([c.n_vehicles for c in cases]), np.array([c.n_pairs for c in cases])
     joint = np.array([float(min(c.joint_choices, 10**300)) for c in cases])
@@ -177,4 +183,7 @@ def register(sub: Any) -> None:
     p.add_argument("--instance", default="nyc-10x10")
     p.add_argument("--reward-mode", choices=["r1", "r2"], help="one mode (default: both)")
     p.add_argument("--vehicles", type=int, help="fleet size of the runs the states come from")
+    p.add_argument("--save", help="also write the sampled subproblems to this .npz file (test cases)")
+    p.add_argument("--save-max-joint", type=int, default=200_000,
+                   help="with --save: keep only subproblems with at most this many joint choices")
     p.set_defaults(func=cmd_crosscheck)
