@@ -31,7 +31,7 @@ def method_factory(name: str) -> Callable[[], Policy]:
         factory = found[0].load()
     except ImportError as exc:  # an optional dependency of that method is missing
         raise InputError(f"method {name!r} cannot be loaded: {exc}") from None
-    return factory  # type: ignore[no-any-return]
+    return factory
 
 
 def make_policy(name: str) -> Policy:

@@ -242,10 +242,12 @@ class Simulator:
             notes.append("the fleet has no vehicles: no passenger can be served")
         if len(self.requests) == 0:
             notes.append("there are no requests")
+        joins, leaves = self.fleet.join_time, self.fleet.leave_time
+        assert joins is not None and leaves is not None  # Fleet fills both in __post_init__
         for j in range(len(self.fleet)):
-            self._push(self.fleet.join_time[j], EventKind.JOIN, ("join", j))
-            if math.isfinite(self.fleet.leave_time[j]):
-                self._push(self.fleet.leave_time[j], EventKind.LEAVE, ("leave", j))
+            self._push(joins[j], EventKind.JOIN, ("join", j))
+            if math.isfinite(leaves[j]):
+                self._push(leaves[j], EventKind.LEAVE, ("leave", j))
         for i in range(len(self.requests)):
             self._push(self.requests.time[i], EventKind.REQUEST, ("request", i))
         self.policy.start(RunSetup(self.net, self.fleet, self.objective, self.dest_known, self.seed))
@@ -279,7 +281,7 @@ class Simulator:
             self._log.append((end_t, "end", v.id, -1, pos.node, pos.edge, pos.offset, len(v.onboard), odo))
         if self.stop.deliveries is None:
             self._measured = [
-                i for i in np.flatnonzero(np.isfinite(self.sigma)) if self.sigma[i] >= self.stop.warmup
+                int(i) for i in np.flatnonzero(np.isfinite(self.sigma)) if self.sigma[i] >= self.stop.warmup
             ]
             self._measured.sort(key=lambda i: (self.sigma[i], i))
         events = pd.DataFrame(self._log, columns=EVENT_COLUMNS)
