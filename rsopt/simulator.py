@@ -335,9 +335,11 @@ class Simulator:
             v = self.veh[payload[1]]
             if not v.active:
                 return None
-            if v.onboard:  # γ only when empty: leave at the last drop-off
+            if v.onboard:  # γ only when empty: leave at the last drop-off, taking no one new
                 v.leaving = True
                 v.plan = [s for s in v.plan if s.kind is StopKind.DROP]
+                if (v.plan[0] if v.plan else None) != v.route_stop:
+                    self._set_route(v, t)
                 return None
             return self._leave(t, v)
         if tag == "wake":
@@ -376,14 +378,13 @@ class Simulator:
                                          self.requests.destination[i], v.id, t)
         self.rho[i] = t
         self._settle(v, t, point)
-        ev = self._log_event(t, EventKind.PICKUP, v, i, point)
-        if self.requests.destination[i] == point:  # a zero-length trip ends at once
-            self._push(t, EventKind.DROPOFF, ("move", v.id, v.version, EventKind.DROPOFF, i, point))
-        return ev
+        return self._log_event(t, EventKind.PICKUP, v, i, point)
 
     def _dropoff(self, t: float, v: _Vehicle, i: int, point: Point) -> Event:
         if self.check and point != self.requests.destination[i]:
             raise InvariantError(f"drop-off of {i} away from its destination")
+        if self.check and not (self.requests.time[i] <= self.rho[i] <= t):
+            raise InvariantError(f"passenger {i}: request {self.requests.time[i]}, pickup {self.rho[i]}, drop {t}")
         v.onboard.remove(i)
         del self._onboard[i]
         drop = Stop.drop(i)
@@ -411,10 +412,21 @@ class Simulator:
         return ev
 
     def _settle(self, v: _Vehicle, t: float, point: Point) -> None:
-        """The vehicle reached the end of its route: it stands at ``point`` until it is given a route."""
+        """The vehicle reached the end of its route: it stands at ``point`` until it is given a route.
+
+        The version bump makes the old route's remaining milestones stale, including drop-offs of other
+        passengers bound for this very point at this very time: those are pushed again, now.
+        """
         _, odo = self._position(v, t)
         v.pos, v.t0, v.odo0, v.route, v.route_stop = point, t, odo, None, None
         v.version += 1
+        self._drop_here(v, t, point)
+
+    def _drop_here(self, v: _Vehicle, t: float, point: Point) -> None:
+        """Drop-offs, at once, of every passenger on board whose destination is where the vehicle stands."""
+        for k in v.onboard:
+            if self.requests.destination[k] == point:
+                self._push(t, EventKind.DROPOFF, ("move", v.id, v.version, EventKind.DROPOFF, k, point))
 
     # -------------------------------------------------------------------------------- motion
     def _position(self, v: _Vehicle, t: float) -> tuple[Point, float]:
@@ -461,9 +473,7 @@ class Simulator:
         for k in v.onboard:
             r = self.requests.destination[k]
             (dest_at_node.setdefault(r.node, []) if r.edge < 0 else dest_on_edge.setdefault(r.edge, [])).append(k)
-        if pos.edge < 0 and pos.node in dest_at_node:  # standing on a destination: drop at once
-            for k in dest_at_node[pos.node]:
-                self._push(t, EventKind.DROPOFF, ("move", v.id, v.version, EventKind.DROPOFF, k, pos))
+        self._drop_here(v, t, pos)  # standing on a destination (a junction or mid-edge): drop at once
         for idx, (e, a, b) in enumerate(segs):
             start_t = t if idx == 0 else t_end[idx - 1]
             for k in dest_on_edge.get(e, ()):
@@ -588,6 +598,8 @@ class Simulator:
                     if self.pas[s.passenger].state != -1:
                         raise InvariantError(f"t={t}: vehicle {v.id} targets non-waiting {s.passenger}")
                     targets[s.passenger] = v.id
+            if v.active and v.plan and v.route_stop != v.plan[0]:
+                raise InvariantError(f"t={t}: vehicle {v.id} is not driving to the first stop of its plan")
         if on != len(self._onboard):
             raise InvariantError(f"t={t}: onboard count differs from the passengers in vehicles")
 

@@ -312,3 +312,31 @@ def test_metrics_by_hand() -> None:
     lhs = sum(obj.mu_w * (T - w) + obj.mu_y * (T - y) for w, y in zip(p["wait_s"], p["travel_s"], strict=True))
     assert lhs == pytest.approx(n * (obj.mu_w + obj.mu_y) * T - n * s["WS"])
     assert math.isfinite(s["wall"]["run_s"])
+
+
+def test_two_passengers_with_one_mid_edge_destination_both_leave() -> None:
+    """Two riders bound for the same mid-edge point are both dropped there, whichever is the target."""
+    net = line_graph(4, length=100.0)
+    o, r = node_point(1), net.edge_point(net.edge_index("2to3"), 40.0)
+    req = Requests(np.array([0.0, 0.0]), (o, o), (r, r))
+    fleet = Fleet([4], [10.0], (node_point(0),))
+    # Drop the lower id first: its drop-off settles the vehicle at r, where the other must leave too.
+    pol = Scripted({0: {0: (Stop.pick(0), Stop.pick(1))}, 2: {0: (Stop.drop(0), Stop.drop(1))}})
+    res = simulate(net, fleet, req, pol, Objective(), stop=StopRule(end_time=200.0), check=True)
+    p = passenger_table(res).set_index("passenger")
+    assert (p["status"] == "delivered").all()
+    assert list(p["dropoff_s"]) == pytest.approx([24.0, 24.0])
+
+
+def test_leaving_vehicle_drops_its_riders_and_picks_no_one() -> None:
+    """A leave requested while carrying passengers cancels the vehicle's pickups; it leaves at the last drop."""
+    net = line_graph(5, length=100.0)
+    req = Requests(np.array([0.0, 0.0]), (node_point(1), node_point(4)), (node_point(2), node_point(0)))
+    fleet = Fleet([4], [10.0], (node_point(0),), leave_time=[15.0])
+    pol = Scripted({0: {0: (Stop.pick(0),)}, 1: {0: (Stop.pick(1), Stop.drop(0))}})
+    res = simulate(net, fleet, req, pol, Objective(), stop=StopRule(end_time=200.0), check=True)
+    ev = res.events
+    assert list(ev[ev["event"].isin(["pickup", "dropoff", "leave"])]["event"]) == ["pickup", "dropoff", "leave"]
+    leave = ev[ev["event"] == "leave"].iloc[0]
+    assert leave["time"] == pytest.approx(20.0) and leave["load"] == 0
+    assert passenger_table(res).set_index("passenger").loc[1, "status"] == "waiting"
