@@ -299,6 +299,9 @@ def _build(name: str) -> Instance:
     return _BUILDERS[name]()
 
 
+REPLAY_DRAIN_S = 3600.0  # a custom replay runs this long after its last request
+
+
 def custom(
     network_path: str,
     trips_path: str | None = None,
@@ -336,8 +339,9 @@ def custom(
             demand = TlcDemand(rate_per_min=rate_per_min, pairs=trips)
         files += (str(trips_path),)
         if rate_per_min is None:
-            # A replay is the real period: no warm-up to discard, it ends with its last request.
-            warmup, end = 0.0, max(float(trips.times_s()[-1]), 1.0)
+            # A replay is the real period: no warm-up to discard; it runs an hour past the last request
+            # so that the last riders can arrive, and every trip delivered by then is measured.
+            warmup, end = 0.0, float(trips.times_s()[-1]) + REPLAY_DRAIN_S
         else:
             warmup, end = WARMUP_S, WARMUP_S + 3600.0
     return Instance(

@@ -115,7 +115,8 @@ def read_sumo_network(
     """
     path = Path(path)
     if not path.is_file():
-        raise InputError(f"network file {str(path)!r}: no such file")
+        what = "a folder, not a file" if path.is_dir() else "no such file"
+        raise InputError(f"network file {str(path)!r}: {what}")
     if not _has_suffix(path, SUMO_SUFFIXES):
         raise InputError(f"network file {str(path)!r}: not a SUMO network (.net.xml or .net.xml.gz)")
     import sumolib  # deferred: a few hundred ms, only needed for file networks
@@ -155,8 +156,8 @@ def read_sumo_network(
     if not rows:
         raise InputError(f"network file {str(path)!r}: no edge open to {vclass}")
 
-    geo = _geo_reference(net)
     try:
+        geo = _geo_reference(net)
         return build_network(
             name or _stem(path), node_ids, xy, rows, edge_shapes=shapes, geo=geo,
             min_scc_nodes=min_scc_nodes, extra_drops=tuple(drops),
@@ -170,8 +171,13 @@ def _geo_reference(net: object) -> GeoReference | None:
     proj = loc.get("projParameter", "!")
     if not proj or proj == "!":
         return None
-    off = tuple(float(v) for v in loc["netOffset"].split(","))
-    bounds = tuple(float(v) for v in loc["origBoundary"].split(","))
+    try:
+        off = tuple(float(v) for v in loc["netOffset"].split(","))
+        bounds = tuple(float(v) for v in loc["origBoundary"].split(","))
+        if len(off) != 2 or len(bounds) != 4:
+            raise ValueError("wrong number of values")
+    except (KeyError, ValueError) as exc:
+        raise InputError(f"<location> netOffset/origBoundary unreadable ({exc})") from None
     return GeoReference(proj_params=proj, net_offset=(off[0], off[1]),
                         lonlat_bounds=(bounds[0], bounds[1], bounds[2], bounds[3]))
 

@@ -283,7 +283,8 @@ def read_tlc(path: str | Path) -> pd.DataFrame:
     """The columns of a TLC yellow-taxi CSV (``.csv`` or ``.csv.gz``) that matching needs, as read."""
     path = Path(path)
     if not path.is_file():
-        raise InputError(f"trips file {str(path)!r}: no such file")
+        what = "a folder, not a file" if path.is_dir() else "no such file"
+        raise InputError(f"trips file {str(path)!r}: {what}")
     try:
         head = pd.read_csv(path, nrows=0)
     except Exception as exc:  # pandas raises many types (ParserError, UnicodeDecodeError, BadGzipFile, ...)
@@ -308,8 +309,13 @@ def project(network: RoadNetwork, lon: np.ndarray, lat: np.ndarray) -> np.ndarra
     if network.geo is None:
         raise InputError(f"network {network.name!r}: no geo-reference, cannot place longitude/latitude")
     from pyproj import Transformer  # deferred: only TLC matching needs it
+    from pyproj.exceptions import CRSError
 
-    tr = Transformer.from_crs("EPSG:4326", network.geo.proj_params, always_xy=True)
+    try:
+        tr = Transformer.from_crs("EPSG:4326", network.geo.proj_params, always_xy=True)
+    except CRSError as exc:
+        raise InputError(f"network {network.name!r}: projection {network.geo.proj_params!r} unusable "
+                         f"({_short(exc)})") from None
     x, y = tr.transform(np.asarray(lon, dtype=np.float64), np.asarray(lat, dtype=np.float64))
     return np.column_stack([np.asarray(x) + network.geo.net_offset[0], np.asarray(y) + network.geo.net_offset[1]])
 
@@ -411,6 +417,8 @@ def match_trips(
         time_window=tuple(time_window) if time_window else None,  # type: ignore[arg-type]
         observed_rows=n_observed, observed_span_s=span,
     )
+    if n == 0:
+        raise InputError(f"trips file {str(path)!r}: no data rows (only a header)")
     if len(keep) == 0:
         worst = max(counts, key=lambda c: c[1])
         raise InputError(

@@ -29,6 +29,8 @@ def _instances_module() -> Any:
 
 def _load_instance(args: argparse.Namespace) -> Any:
     inst = _instances_module()
+    if args.network and args.instance:
+        raise InputError("give either --instance or --network, not both")
     if args.network:
         return inst.custom(args.network, args.trips, vehicles=args.vehicles or 8, capacity=args.capacity or 4,
                            rate_per_min=args.rate)
@@ -54,15 +56,23 @@ def cmd_instances(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from rsopt.runner import RunOptions, run, write_run
+    from rsopt.methods import method_factory
+    from rsopt.runner import RunOptions, prepare_out, run, write_run
 
-    instance = _load_instance(args)
+    # Cheap checks first: no map is converted and no minute simulated for a run that cannot be written.
+    if not 0.0 <= args.omega <= 1.0:
+        raise InputError(f"--omega {args.omega} is not in [0, 1]")
     objective = Objective(omega=args.omega)
     opts = RunOptions(
         vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
         deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
         check=args.check,
     )
+    method_factory(args.method)
+    if not args.out.strip():
+        raise InputError("--out is empty: give a folder for the run files")
+    prepare_out(Path(args.out))
+    instance = _load_instance(args)
     result = run(instance, args.method, seed=args.seed, objective=objective, opts=opts)
     summary = write_run(Path(args.out), result, instance=instance, method=args.method, objective=objective,
                         opts=opts, write_events=args.events)
@@ -77,8 +87,8 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"(mean {summary['wall']['decision_mean_ms'] or 0:.2f} ms)")
     for note in summary["notes"]:
         print(f"note: {note}")
-    print(f"wrote {args.out}/passengers.csv, decisions.csv, summary.json")
-    return 0
+    print(f"wrote {Path(args.out) / 'passengers.csv'}, decisions.csv, summary.json")
+    return 130 if result.end_reason == "interrupted" else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -128,6 +138,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rsopt: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of our output went away (`rsopt ... | head`): not an error of ours
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

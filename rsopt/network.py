@@ -146,7 +146,7 @@ class RoadNetwork:
         if not np.all(np.isfinite(el)) or np.any(el <= 0):
             bad = int(np.flatnonzero(~(np.isfinite(el) & (el > 0)))[0])
             raise InputError(
-                f"network {self.name!r}: edge {self.edge_ids[bad]!r} has length {el[bad]!r}, not > 0"
+                f"network {self.name!r}: edge {self.edge_ids[bad]!r} has length {float(el[bad]):g}, not > 0"
             )
         if np.any(ef == et):
             bad = int(np.flatnonzero(ef == et)[0])

@@ -56,12 +56,22 @@ class RunOptions:
     check: bool = False
 
     def __post_init__(self) -> None:
-        if self.vehicles is not None and self.vehicles < 0:
-            raise InputError(f"--vehicles {self.vehicles} is negative")
+        if self.vehicles is not None and self.vehicles < 1:
+            raise InputError(f"--vehicles {self.vehicles}: an impossible fleet (at least one vehicle is needed)")
         if self.capacity is not None and self.capacity < 1:
             raise InputError(f"--capacity {self.capacity} is not >= 1")
         if self.rate_per_min is not None and not (math.isfinite(self.rate_per_min) and self.rate_per_min > 0):
             raise InputError(f"--rate {self.rate_per_min} is not a positive number of requests per minute")
+        if self.end_time_s is not None and not (math.isfinite(self.end_time_s) and self.end_time_s > 0):
+            raise InputError(f"--end-time {self.end_time_s} is not a positive number of seconds")
+        if self.deliveries is not None and self.deliveries < 1:
+            raise InputError(f"--deliveries {self.deliveries} is not >= 1")
+        if self.warmup_s is not None and not (math.isfinite(self.warmup_s) and self.warmup_s >= 0):
+            raise InputError(f"--warmup {self.warmup_s} is not a number of seconds >= 0")
+        if self.end_time_s is not None and self.warmup_s is not None and self.warmup_s >= self.end_time_s:
+            raise InputError(f"--warmup {self.warmup_s:g} s is not before --end-time {self.end_time_s:g} s")
+        if not (math.isfinite(self.speed_factor_sigma) and self.speed_factor_sigma >= 0):
+            raise InputError(f"--speed-factor-sigma {self.speed_factor_sigma} is not a number >= 0")
 
 
 def stop_rule(instance: InstanceLike, opts: RunOptions) -> StopRule:
@@ -78,8 +88,14 @@ def run(
     """Simulate ``method`` on ``instance``; the same arguments give the same passenger outcomes."""
     opts = opts or RunOptions()
     stop = stop_rule(instance, opts)
-    # Enough demand for the stop rule: up to the end time, or the safety limit for a delivery target.
-    until = stop.end_time if stop.end_time is not None else min(stop.time_limit, stop.warmup + 4 * 3600.0)
+    # Enough demand for the stop rule: up to the end time; for a delivery target, 4 h after the warm-up
+    # or three times the time the target takes to arrive at the demand's rate, whichever is longer.
+    if stop.end_time is not None:
+        until = stop.end_time
+    else:
+        rate = opts.rate_per_min or float(getattr(instance, "rate_per_min", 0.0) or 0.0)
+        need = 3 * 60.0 * (stop.deliveries or 0) / rate if rate > 0 else 0.0
+        until = min(stop.time_limit, stop.warmup + max(4 * 3600.0, need))
     fleet = instance.make_fleet(seed, vehicles=opts.vehicles, capacity=opts.capacity)
     requests = instance.make_requests(seed, rate_per_min=opts.rate_per_min, until_s=until)
     policy = make_policy(method)
@@ -99,16 +115,39 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _atomic_write(path: Path, text: str) -> None:
     """Write via a temporary file and a rename, so a crash never leaves half a file behind."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise InputError(f"--out {str(path.parent)!r}: cannot write {path.name} ({exc.strerror})") from None
+    try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; results are ordinary files
         with os.fdopen(fd, "w", newline="") as fh:
             fh.write(text)
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise InputError(f"--out {str(path.parent)!r}: cannot write {path.name} ({exc.strerror})") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def prepare_out(out: Path) -> None:
+    """Create the output folder and check it is writable, before any simulation time is spent."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=out, prefix=".rsopt-probe-")
+        probe.close()
+    except OSError as exc:
+        raise InputError(f"--out {str(out)!r}: cannot write there ({exc.strerror})") from None
 
 
 def write_run(
@@ -120,10 +159,7 @@ def write_run(
     Returns the summary. Wall-clock numbers are only in ``decisions.csv``'s ``wall_s`` column and the
     summary's ``"wall"`` object; everything else is a function of the inputs and the seed.
     """
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"--out {str(out)!r}: cannot create the folder ({exc.strerror})") from None
+    prepare_out(out)
     passengers = passenger_table(result)
     summary = summarize(result, passengers)
     summary["parameters"] = {
@@ -151,6 +187,8 @@ def write_run(
     if write_events:
         _atomic_write(out / "events.csv", result.events.to_csv(index=False, float_format="%.6f",
                                                               lineterminator="\n"))
+    else:  # an events.csv of an earlier run in this folder would not belong to this one
+        (out / "events.csv").unlink(missing_ok=True)
     _atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
     return summary
 

@@ -252,27 +252,14 @@ class Simulator:
             self._push(self.requests.time[i], EventKind.REQUEST, ("request", i))
         self.policy.start(RunSetup(self.net, self.fleet, self.objective, self.dest_known, self.seed))
 
-        end_reason = "no more events"
-        limit = self.stop.end_time if self.stop.end_time is not None else self.stop.time_limit
-        while self._heap:
-            t = self._heap[0][0]
-            if t > limit:
-                end_reason = "end time reached" if self.stop.end_time is not None else "time limit reached"
-                self._now = limit
-                break
-            if self.check and t < self._now:
-                raise InvariantError(f"time went backwards: {t} < {self._now}")
-            self._now = t
-            batch = self._process_batch(t)
-            if self.stop.deliveries is not None and len(self._measured) >= self.stop.deliveries:
-                end_reason = f"{self.stop.deliveries} measured deliveries"
-                break
-            if batch:
-                self._decide(t, batch)
-        else:
-            if len(self.requests) and self.stop.deliveries is not None:
-                end_reason = (f"no more events after {len(self._measured)} of "
-                              f"{self.stop.deliveries} measured deliveries")
+        try:
+            end_reason = self._loop()
+        except KeyboardInterrupt:  # keep what was simulated: the caller writes a partial run
+            end_reason = "interrupted"
+            notes.append(f"interrupted by the user at t={self._now:g} s: a partial run")
+        if self.stop.deliveries is not None and len(self._measured) < self.stop.deliveries:
+            notes.append(f"stopped short: {len(self._measured)} of {self.stop.deliveries} measured deliveries "
+                         f"({end_reason})")
         if end_reason == "no more events" and self.stop.end_time is not None:
             self._now = self.stop.end_time
         end_t = self._now
@@ -294,6 +281,26 @@ class Simulator:
             end_reason=end_reason, end_time=end_t, measured=tuple(int(i) for i in self._measured),
             notes=tuple(notes), wall_s=_time.perf_counter() - wall0,
         )
+
+    def _loop(self) -> str:
+        """Process batches until the stop rule ends the run; returns why it ended."""
+        limit = self.stop.end_time if self.stop.end_time is not None else self.stop.time_limit
+        while self._heap:
+            t = self._heap[0][0]
+            if t > limit:
+                self._now = limit
+                return "end time reached" if self.stop.end_time is not None else "time limit reached"
+            if self.check and t < self._now:
+                raise InvariantError(f"time went backwards: {t} < {self._now}")
+            self._now = t
+            batch = self._process_batch(t)
+            if self.stop.deliveries is not None and len(self._measured) >= self.stop.deliveries:
+                return f"{self.stop.deliveries} measured deliveries"
+            if batch:
+                self._decide(t, batch)
+        if len(self.requests) and self.stop.deliveries is not None:
+            return f"no more events after {len(self._measured)} of {self.stop.deliveries} measured deliveries"
+        return "no more events"
 
     def _process_batch(self, t: float) -> list[Event]:
         batch: list[Event] = []

@@ -16,6 +16,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -138,16 +139,20 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
     import instances
 
     inst = instances.get(args.instance)
+    save = _save_path(args.save) if args.save else None
     modes = [RewardMode(args.reward_mode)] if args.reward_mode else [RewardMode.R2, RewardMode.R1]
     t0 = time.perf_counter()
     cases, origin = capture(inst, args.cases, args.seed, vehicles=args.vehicles)
     capture_s = time.perf_counter() - t0
-    if args.save:
+    if save is not None:
         from solvers.random_subproblems import save_cases
 
         small = [c for c in cases if c.joint_choices <= args.save_max_joint]
-        save_cases(args.save, [dataclasses.replace(c, reward_mode=m) for m in modes for c in small])
-        print(f"saved {len(small)} subproblems x {len(modes)} mode(s) to {args.save}")
+        try:
+            save_cases(save, [dataclasses.replace(c, reward_mode=m) for m in modes for c in small])
+        except OSError as exc:
+            raise InputError(f"--save {str(save)!r}: cannot write ({exc.strerror})") from None
+        print(f"saved {len(small)} subproblems x {len(modes)} mode(s) to {save}")
     res = crosscheck(cases, modes, dict(load_solvers()))
     sizes = np.array([c.n_vehicles for c in cases]), np.array([c.n_pairs for c in cases])
     joint = np.array([float(min(c.joint_choices, 10**300)) for c in cases])
@@ -173,6 +178,16 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
     }
     print(json.dumps(summary))
     return 1 if mismatches else 0
+
+
+def _save_path(arg: str) -> Path:
+    """The ``.npz`` file ``--save`` will write, checked before any simulation time is spent."""
+    path = Path(arg)
+    if path.suffix != ".npz":
+        raise InputError(f"--save {arg!r}: give a file name ending in .npz")
+    if path.is_dir() or not path.parent.is_dir():
+        raise InputError(f"--save {arg!r}: " + ("a folder" if path.is_dir() else "its folder does not exist"))
+    return path
 
 
 def register(sub: Any) -> None:

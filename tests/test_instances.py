@@ -147,7 +147,8 @@ def test_custom_sumo_network_with_trips() -> None:
     assert inst.name == "custom:midtown" and inst.vehicles == 5
     req = inst.make_requests(0)
     assert req.meta["mode"] == "replay"
-    assert inst.end_time_s == pytest.approx(req.time[-1]) and inst.warmup_s == 0.0
+    # The replay runs an hour past its last request, so that the last riders arrive.
+    assert inst.end_time_s == pytest.approx(req.time[-1] + 3600.0) and inst.warmup_s == 0.0
     res = instances.custom(str(DATA / MIDTOWN_NET), str(DATA / TLC_HEAD), rate_per_min=12.0)
     assert res.rate_per_min == 12.0 and res.make_requests(0, until_s=600.0).meta["mode"] == "resample"
     assert res.summary()["tlc"]["pairs"]["kept"] == inst.summary()["tlc"]["replay"]["kept"] == len(req)
@@ -172,8 +173,14 @@ def test_custom_bad_inputs(tmp_path: Path) -> None:
     csv = tmp_path / "empty.csv"
     csv.write_text("tpep_pickup_datetime,tpep_dropoff_datetime,pickup_longitude,pickup_latitude,"
                    "dropoff_longitude,dropoff_latitude\n")
-    with pytest.raises(InputError, match=r"empty\.csv.*no trip could be matched"):
+    with pytest.raises(InputError, match=r"empty\.csv.*no data rows"):
         instances.custom(str(DATA / MIDTOWN_NET), str(csv))
+    far = tmp_path / "far.csv"  # a real-looking trip in the Bronx, far outside the map
+    far.write_text("tpep_pickup_datetime,tpep_dropoff_datetime,pickup_longitude,pickup_latitude,"
+                   "dropoff_longitude,dropoff_latitude\n"
+                   "2016-01-29 09:18:19,2016-01-29 09:30:00,-73.90,40.85,-73.89,40.86\n")
+    with pytest.raises(InputError, match=r"far\.csv.*no trip could be matched.*outside the network area"):
+        instances.custom(str(DATA / MIDTOWN_NET), str(far))
 
 
 def test_data_ships_inside_the_package() -> None:
