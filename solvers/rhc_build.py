@@ -804,6 +804,36 @@ def future_route(
     return total, tuple(steps)
 
 
+def held_pickup_charges(ctx: Context, future: Mapping[int, Sequence[Target]]) -> tuple[np.ndarray, np.ndarray]:
+    """The holder of every waiting row in the future sets, and what the pickup earns that holder.
+
+    For the ``exclusive_future`` reading of A21: a passenger in ``T_{k,q}`` is counted in every
+    future reward ``F_{q,·}``, so another vehicle ``j`` that takes it as its first target is charged
+    ``λ(τ_q − t_k)·rew(pick l, τ_q)`` with ``τ_q = t_k + τ_q(x_q, o_l)`` (the holder's direct
+    arrival). The pair then nets ``rew(l, τ̂_{j,l}) − that charge``, about ``μ_w(τ_q − τ̂_{j,l})``:
+    the time it saves, not a second count of ``μ_w T``.
+
+    Returns
+    -------
+    holder
+        Shape ``(W,)``: vehicle index whose ``T_{k,q}`` holds the waiting row, -1 for none.
+    charge
+        Shape ``(W,)``: the charge (0 where ``holder`` is -1).
+    """
+    w = ctx.n_waiting
+    holder = np.full(w, -1, dtype=np.int64)
+    charge = np.zeros(w)
+    for q, targets in future.items():
+        for kind, row in targets:
+            if kind == _PICK:
+                holder[row] = q
+    for row in np.flatnonzero(holder >= 0):
+        q = int(holder[row])
+        tau = ctx.t + float(ctx.d_vw[q, row]) / float(ctx.speed[q])
+        charge[row] = discount(tau - ctx.t, ctx.lam_length) * ctx.reward((_PICK, int(row)), tau)
+    return holder, charge
+
+
 # ============================================================================ step 4: r, subproblem
 def immediate_reward(ctx: Context, k: int, g: Target) -> tuple[float, float]:
     """``(r_{j,g}, τ̂_{j,g})``: the reward of reaching ``g`` at ``τ̂ = t_k + d(x_j, c_g)/v_j``."""
@@ -850,6 +880,8 @@ def build_subproblem(
     act = active_targets(ctx, H, sticky=params.sticky_target)
     ranks, _ = priority_ranks(ctx, params.b, params.gamma)
     fut = future_sets(ctx, ranks)
+    if params.exclusive_future:
+        holder, charge = held_pickup_charges(ctx, fut)
     pv, pk, pp, rr, ff, tt = [], [], [], [], [], []
     routes: dict[tuple[int, Stop], tuple[RouteStep, ...]] = {}
     taus: dict[tuple[int, Stop], float] = {}
@@ -858,6 +890,8 @@ def build_subproblem(
         for g in act.active[k]:
             r, tau = immediate_reward(ctx, k, g)
             f, steps = future_route(ctx, k, g, fut[k])
+            if params.exclusive_future and g[0] == _PICK and int(holder[g[1]]) not in (-1, k):
+                f -= float(charge[g[1]])
             pv.append(k)
             pk.append(g[0])
             pp.append(ctx.key(g)[1])

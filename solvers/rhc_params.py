@@ -48,6 +48,11 @@ class RHCParams:
         Whether node arrivals (ζ) are decision epochs (A1).
     sticky_target
         Keep a vehicle's current target in its active set when it is still feasible (A12).
+    exclusive_future
+        A21's other reading: a pickup chosen as one vehicle's first target leaves the future set of
+        the vehicle that holds it in ``T_{k,q}``. Kept separable by charging the pair the discounted
+        reward that pickup earns the holder (at the holder's direct arrival), so no passenger is
+        counted twice. Off: the literal reading (only ``j``'s own target leaves ``T_{k,j}``).
     enum_limit
         Largest number of joint choices the enumeration solver may visit (``rhc-enum``).
     lexmin
@@ -64,6 +69,7 @@ class RHCParams:
     reward_mode: RewardMode | str = RewardMode.R2
     replan_on_zeta: bool = True
     sticky_target: bool = False
+    exclusive_future: bool = False
     enum_limit: int = 2_000_000
     lexmin: bool = False
 
@@ -92,7 +98,7 @@ class RHCParams:
                 f"RHC reward_mode {self.reward_mode!r} is not one of {', '.join(m.value for m in RewardMode)}"
             ) from None
         object.__setattr__(self, "reward_mode", mode)
-        for name in ("replan_on_zeta", "sticky_target", "lexmin"):
+        for name in ("replan_on_zeta", "sticky_target", "exclusive_future", "lexmin"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"RHC {name} {getattr(self, name)!r} is not true or false")
         if not _integer(self.enum_limit) or self.enum_limit < 1:
