@@ -827,10 +827,10 @@ def held_pickup_charges(ctx: Context, future: Mapping[int, Sequence[Target]]) ->
         for kind, row in targets:
             if kind == _PICK:
                 holder[row] = q
-    for row in np.flatnonzero(holder >= 0):
-        q = int(holder[row])
-        tau = ctx.t + float(ctx.d_vw[q, row]) / float(ctx.speed[q])
-        charge[row] = discount(tau - ctx.t, ctx.lam_length) * ctx.reward((_PICK, int(row)), tau)
+    for w_row in np.flatnonzero(holder >= 0):
+        row, h = int(w_row), int(holder[w_row])
+        tau = ctx.t + float(ctx.d_vw[h, row]) / float(ctx.speed[h])
+        charge[row] = discount(tau - ctx.t, ctx.lam_length) * ctx.reward((_PICK, row), tau)
     return holder, charge
 
 

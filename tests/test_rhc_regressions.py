@@ -91,7 +91,7 @@ def test_exclusive_future_run_keeps_the_simulation_invariants() -> None:
     times = np.sort(rng.uniform(0.0, 30.0, n))
     orig = tuple(node_point(int(a)) for a in rng.integers(0, 15, n))
     dest = tuple(node_point(int((o.node + d) % 15)) for o, d in zip(orig, rng.integers(2, 12, n), strict=True))
-    fleet = Fleet([2, 2], [1.0, 1.0], (node_point(0), node_point(14)))
+    fleet = Fleet(np.array([2, 2]), np.array([1.0, 1.0]), (node_point(0), node_point(14)))
     pol = RHCPolicy(PAR.replace(exclusive_future=True, lexmin=False), solver=BruteForce())
     res = simulate(net, fleet, Requests(times, orig, dest), pol, OBJ, stop=StopRule(deliveries=n), check=True)
     assert res.end_reason == f"{n} measured deliveries"
