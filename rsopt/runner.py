@@ -29,6 +29,7 @@ class InstanceLike(Protocol):
 
     name: str
     network: RoadNetwork
+    rate_per_min: float
     warmup_s: float
     deliveries: int | None
     end_time_s: float | None
@@ -93,7 +94,7 @@ def run(
     if stop.end_time is not None:
         until = stop.end_time
     else:
-        rate = opts.rate_per_min or float(getattr(instance, "rate_per_min", 0.0) or 0.0)
+        rate = opts.rate_per_min or instance.rate_per_min
         need = 3 * 60.0 * (stop.deliveries or 0) / rate if rate > 0 else 0.0
         until = min(stop.time_limit, stop.warmup + max(4 * 3600.0, need))
     fleet = instance.make_fleet(seed, vehicles=opts.vehicles, capacity=opts.capacity)

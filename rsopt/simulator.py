@@ -20,7 +20,6 @@ import bisect
 import heapq
 import math
 import time as _time
-from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -631,9 +630,4 @@ def simulate(
     ).run()
 
 
-def events_of(batch: Sequence[Event], kind: EventKind) -> list[Event]:
-    """The events of one kind in a batch (a convenience for policies)."""
-    return [e for e in batch if e.kind is kind]
-
-
-__all__ = ["InvariantError", "RunResult", "Simulator", "StopRule", "simulate", "events_of", "Mapping"]
+__all__ = ["InvariantError", "RunResult", "Simulator", "StopRule", "simulate"]
