@@ -33,6 +33,7 @@ from baselines.insertion import EPS_REL, evaluate, fill, insert_drop, interleavi
 from rsopt.errors import InputError
 from rsopt.model import Decision, Event, Objective, Plan, RunSetup, StateView, Stop, StopKind, round_time
 from rsopt.native import start_highs_quietly
+from rsopt.params import as_dict, configure
 from solvers.subproblem import SolveStatus
 
 start_highs_quietly()
@@ -312,6 +313,11 @@ class FixedHorizonMilpPolicy:
         self._objective: Objective | None = None
         self._next_epoch: float | None = None
 
+    @property
+    def parameters(self) -> dict[str, Any]:
+        """The settings (recorded with every run)."""
+        return as_dict(self.config)
+
     def start(self, setup: RunSetup) -> None:
         self._objective = setup.objective
         self._next_epoch = None
@@ -359,3 +365,8 @@ class FixedHorizonMilpPolicy:
             "drops_inserted": drops,
         }
         return Decision(controls=controls, wake_at=self._next_epoch, kind="periodic", stats=stats)
+
+
+def make_fh_milp(**overrides: Any) -> FixedHorizonMilpPolicy:
+    """``fh-milp``: the fixed-horizon MILP with :class:`FixedHorizonConfig` defaults changed by ``overrides``."""
+    return FixedHorizonMilpPolicy(configure(FixedHorizonConfig, overrides, method="fh-milp"))

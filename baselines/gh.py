@@ -17,12 +17,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from baselines.insertion import cheapest_insertion, first_minimum, insert_drop, missing_drops, stop_table
 from rsopt.errors import InputError
 from rsopt.model import Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop
+from rsopt.params import as_dict, configure
 
 
 @dataclass(frozen=True)
@@ -106,6 +108,11 @@ class GreedyInsertionPolicy:
         self._queue: list[int] = []
 
     @property
+    def parameters(self) -> dict[str, Any]:
+        """The settings (recorded with every run)."""
+        return as_dict(self.config)
+
+    @property
     def queue(self) -> tuple[int, ...]:
         """Requests waiting for a vehicle with room, first come first."""
         return tuple(self._queue)
@@ -173,3 +180,8 @@ class GreedyInsertionPolicy:
                 "queue": len(self._queue),
             },
         )
+
+
+def make_gh(**overrides: Any) -> GreedyInsertionPolicy:
+    """``gh``: GH with :class:`GreedyInsertionConfig` defaults changed by ``overrides``."""
+    return GreedyInsertionPolicy(configure(GreedyInsertionConfig, overrides, method="gh"))

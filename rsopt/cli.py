@@ -56,8 +56,8 @@ def cmd_instances(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from rsopt.methods import method_factory
-    from rsopt.runner import RunOptions, prepare_out, run, write_run
+    from rsopt.methods import parse_variant
+    from rsopt.runner import RunOptions, load_engine, prepare_out, run, write_run
 
     # Cheap checks first: no map is converted and no minute simulated for a run that cannot be written.
     if not 0.0 <= args.omega <= 1.0:
@@ -66,15 +66,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     opts = RunOptions(
         vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
         deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
-        check=args.check,
+        check=args.check, engine=args.engine,
     )
-    method_factory(args.method)
+    variant = parse_variant(args.method)
+    load_engine(opts.engine)
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the run files")
     prepare_out(Path(args.out))
     instance = _load_instance(args)
-    result = run(instance, args.method, seed=args.seed, objective=objective, opts=opts)
-    summary = write_run(Path(args.out), result, instance=instance, method=args.method, objective=objective,
+    result = run(instance, variant.method, seed=args.seed, objective=objective, opts=opts,
+                 overrides=dict(variant.overrides))
+    summary = write_run(Path(args.out), result, instance=instance, method=variant.label, objective=objective,
                         opts=opts, write_events=args.events)
     w, y = summary["W_min"]["mean"], summary["Y_min"]["mean"]
     ws = summary["WS"]
@@ -103,7 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instance", help="a shipped instance (see `rsopt instances`)")
     p.add_argument("--network", help="your own SUMO (.net.xml[.gz]) or OpenStreetMap (.osm[.xml][.gz]) file")
     p.add_argument("--trips", help="your own TLC-style trip CSV, matched to --network")
-    p.add_argument("--method", required=True, help=f"one of: {', '.join(method_names())}")
+    p.add_argument("--method", required=True,
+                   help=f"one of: {', '.join(method_names())}; parameters as METHOD:name=value[+name=value]")
+    p.add_argument("--engine", default="builtin", help="what moves the vehicles (default: builtin)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--omega", type=float, default=0.5, help="weight of waiting vs travel time, in [0, 1]")
     p.add_argument("--out", required=True, help="folder for passengers.csv, decisions.csv, summary.json")

@@ -12,3 +12,15 @@ class InputError(ValueError):
 
 class PolicyError(RuntimeError):
     """A dispatch policy issued a control that the simulator cannot execute."""
+
+
+class RunStopped(BaseException):
+    """Raised into a run to stop it early (a wall-time limit, SIGTERM); the run keeps what it simulated.
+
+    A ``BaseException`` like ``KeyboardInterrupt``, so that no ``except Exception`` in a policy
+    swallows it. ``reason`` says why, for the run's ``end_reason``.
+    """
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason

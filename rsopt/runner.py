@@ -7,20 +7,22 @@ import math
 import os
 import platform
 import tempfile
-from dataclasses import dataclass
-from importlib.metadata import PackageNotFoundError, version
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from importlib.metadata import PackageNotFoundError, entry_points, version
 from pathlib import Path
 from typing import Any, Protocol
 
 import pandas as pd
 
 from rsopt.errors import InputError
-from rsopt.methods import make_policy
+from rsopt.methods import make_policy, policy_parameters
 from rsopt.metrics import passenger_table, summarize
-from rsopt.model import Fleet, Objective, Requests
+from rsopt.model import Fleet, Objective, Policy, Requests
 from rsopt.network import RoadNetwork
-from rsopt.simulator import RunResult, StopRule, simulate
+from rsopt.simulator import Monitor, RunResult, StopRule, simulate
 
+ENGINE_GROUP = "rsopt.engines"
 VERSIONED = ("rsopt", "numpy", "scipy", "pandas", "networkx", "cvxpy", "highspy", "sumolib", "eclipse-sumo")
 
 
@@ -55,6 +57,7 @@ class RunOptions:
     warmup_s: float | None = None
     speed_factor_sigma: float = 0.0
     check: bool = False
+    engine: str = "builtin"
 
     def __post_init__(self) -> None:
         if self.vehicles is not None and self.vehicles < 1:
@@ -83,27 +86,75 @@ def stop_rule(instance: InstanceLike, opts: RunOptions) -> StopRule:
     return StopRule(end_time=instance.end_time_s, deliveries=instance.deliveries, warmup=warmup)
 
 
-def run(
-    instance: InstanceLike, method: str, *, seed: int, objective: Objective, opts: RunOptions | None = None
+class Engine(Protocol):
+    """What moves the vehicles: the built-in discrete-event kernel or a co-simulation.
+
+    Engines are entry points of the group ``rsopt.engines``; each takes the run's inputs and the same
+    policy object and returns a :class:`RunResult` built from the same event log, so that the run
+    files and the metrics come from the same code whichever engine moved the vehicles.
+    """
+
+    def __call__(
+        self, instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
+        stop: StopRule, seed: int, opts: RunOptions, monitor: Monitor | None,
+    ) -> RunResult: ...
+
+
+def builtin_engine(
+    instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
+    stop: StopRule, seed: int, opts: RunOptions, monitor: Monitor | None,
 ) -> RunResult:
-    """Simulate ``method`` on ``instance``; the same arguments give the same passenger outcomes."""
-    opts = opts or RunOptions()
+    """The built-in discrete-event engine (:mod:`rsopt.simulator`)."""
+    return simulate(
+        instance.network, fleet, requests, policy, objective, stop=stop, seed=seed, check=opts.check,
+        speed_factor_sigma=opts.speed_factor_sigma, monitor=monitor,
+    )
+
+
+def engine_names() -> list[str]:
+    return sorted({ep.name for ep in entry_points(group=ENGINE_GROUP)})
+
+
+def load_engine(name: str) -> Engine:
+    """The engine called ``name``; an unknown one is an :class:`InputError` listing the known ones."""
+    found = [ep for ep in entry_points(group=ENGINE_GROUP) if ep.name == name]
+    if not found:
+        raise InputError(f"--engine {name!r} is unknown; known: {', '.join(engine_names())}")
+    try:
+        return found[0].load()
+    except ImportError as exc:
+        raise InputError(f"--engine {name!r} cannot be loaded: {exc}") from None
+
+
+def demand_until(instance: InstanceLike, opts: RunOptions) -> float:
+    """How far ahead demand is generated for the stop rule of ``opts``."""
     stop = stop_rule(instance, opts)
     # Enough demand for the stop rule: up to the end time; for a delivery target, 4 h after the warm-up
     # or three times the time the target takes to arrive at the demand's rate, whichever is longer.
     if stop.end_time is not None:
-        until = stop.end_time
-    else:
-        rate = opts.rate_per_min or instance.rate_per_min
-        need = 3 * 60.0 * (stop.deliveries or 0) / rate if rate > 0 else 0.0
-        until = min(stop.time_limit, stop.warmup + max(4 * 3600.0, need))
+        return stop.end_time
+    rate = opts.rate_per_min or instance.rate_per_min
+    need = 3 * 60.0 * (stop.deliveries or 0) / rate if rate > 0 else 0.0
+    return min(stop.time_limit, stop.warmup + max(4 * 3600.0, need))
+
+
+def run(
+    instance: InstanceLike, method: str, *, seed: int, objective: Objective, opts: RunOptions | None = None,
+    overrides: Mapping[str, Any] | None = None, monitor: Monitor | None = None,
+) -> RunResult:
+    """Simulate ``method`` (its parameters changed by ``overrides``) on ``instance``.
+
+    The same arguments give the same passenger outcomes. ``monitor`` observes the run after every
+    batch of events (progress, a wall-time limit); it never changes it.
+    """
+    opts = opts or RunOptions()
+    stop = stop_rule(instance, opts)
+    engine = load_engine(opts.engine)
+    policy = make_policy(method, overrides)
     fleet = instance.make_fleet(seed, vehicles=opts.vehicles, capacity=opts.capacity)
-    requests = instance.make_requests(seed, rate_per_min=opts.rate_per_min, until_s=until)
-    policy = make_policy(method)
-    return simulate(
-        instance.network, fleet, requests, policy, objective, stop=stop, seed=seed, check=opts.check,
-        speed_factor_sigma=opts.speed_factor_sigma,
-    )
+    requests = instance.make_requests(seed, rate_per_min=opts.rate_per_min, until_s=demand_until(instance, opts))
+    result = engine(instance, fleet, requests, policy, objective, stop=stop, seed=seed, opts=opts, monitor=monitor)
+    return replace(result, method_parameters=policy_parameters(policy), engine=opts.engine)
 
 
 def package_versions() -> dict[str, str]:
@@ -180,6 +231,8 @@ def write_run(
                  "warmup_s": result.stop.warmup},
         "speed_factor_sigma": opts.speed_factor_sigma,
         "check": opts.check,
+        "engine": result.engine,
+        "method_parameters": result.method_parameters,
     }
     summary["instance"] = instance.summary()
     summary["versions"] = package_versions()

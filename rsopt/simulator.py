@@ -20,6 +20,7 @@ import bisect
 import heapq
 import math
 import time as _time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from rsopt.errors import InputError, PolicyError
+from rsopt.errors import InputError, PolicyError, RunStopped
 from rsopt.model import (
     Decision,
     Event,
@@ -57,6 +58,12 @@ EVENT_NAMES = {
     EventKind.WAKE: "wake",
 }
 EVENT_COLUMNS = ["time", "event", "vehicle", "passenger", "node", "edge", "offset", "load", "odometer_m"]
+
+
+#: Called after every batch with the simulated time and the number of measured deliveries so far;
+#: it may raise :class:`~rsopt.errors.RunStopped` to end the run early (a wall-time limit) and
+#: serves progress bars. It only observes: it never changes the run.
+Monitor = Callable[[float, int], None]
 
 
 class InvariantError(AssertionError):
@@ -121,6 +128,9 @@ class RunResult:
     measured: tuple[int, ...]
     notes: tuple[str, ...] = ()
     wall_s: float = 0.0
+    #: The method's full settings and the engine, filled in by the runner (recorded in summary.json).
+    method_parameters: dict[str, Any] = field(default_factory=dict)
+    engine: str = "builtin"
 
     @property
     def passengers(self) -> pd.DataFrame:
@@ -179,6 +189,7 @@ class Simulator:
         check: bool = False,
         speed_factor_sigma: float = 0.0,
         dest_known_at_request: bool = False,
+        monitor: Monitor | None = None,
     ) -> None:
         if not speed_factor_sigma >= 0:
             raise InputError(f"speed factor sigma {speed_factor_sigma!r} is not >= 0")
@@ -191,6 +202,7 @@ class Simulator:
         self.seed = int(seed)
         self.check = check
         self.dest_known = dest_known_at_request
+        self.monitor = monitor
         if speed_factor_sigma > 0:
             rng = np.random.default_rng([self.seed, 3])
             f = np.clip(rng.normal(1.0, speed_factor_sigma, network.n_edges), 0.8, 1.2)
@@ -256,6 +268,9 @@ class Simulator:
         except KeyboardInterrupt:  # keep what was simulated: the caller writes a partial run
             end_reason = "interrupted"
             notes.append(f"interrupted by the user at t={self._now:g} s: a partial run")
+        except RunStopped as stop:
+            end_reason = f"stopped: {stop.reason}"
+            notes.append(f"stopped at t={self._now:g} s ({stop.reason}): a partial run")
         if self.stop.deliveries is not None and len(self._measured) < self.stop.deliveries:
             notes.append(f"stopped short: {len(self._measured)} of {self.stop.deliveries} measured deliveries "
                          f"({end_reason})")
@@ -297,6 +312,8 @@ class Simulator:
                 return f"{self.stop.deliveries} measured deliveries"
             if batch:
                 self._decide(t, batch)
+            if self.monitor is not None:
+                self.monitor(t, len(self._measured))
         if len(self.requests) and self.stop.deliveries is not None:
             return f"no more events after {len(self._measured)} of {self.stop.deliveries} measured deliveries"
         return "no more events"
@@ -622,12 +639,13 @@ def simulate(
     check: bool = False,
     speed_factor_sigma: float = 0.0,
     dest_known_at_request: bool = False,
+    monitor: Monitor | None = None,
 ) -> RunResult:
     """Run ``policy`` on one instance and return the logs (see :class:`Simulator`)."""
     return Simulator(
         network, fleet, requests, policy, objective, stop=stop, seed=seed, check=check,
-        speed_factor_sigma=speed_factor_sigma, dest_known_at_request=dest_known_at_request,
+        speed_factor_sigma=speed_factor_sigma, dest_known_at_request=dest_known_at_request, monitor=monitor,
     ).run()
 
 
-__all__ = ["InvariantError", "RunResult", "Simulator", "StopRule", "simulate"]
+__all__ = ["InvariantError", "Monitor", "RunResult", "Simulator", "StopRule", "simulate"]

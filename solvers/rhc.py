@@ -15,9 +15,11 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from rsopt.errors import InputError, PolicyError
 from rsopt.model import IDLE, Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop, round_time
+from rsopt.params import as_dict, configure
 from solvers.rhc_build import build_subproblem, make_context, threshold_rule
 from solvers.rhc_params import RHCParams
 from solvers.subproblem import SolveStatus, SubproblemSolver
@@ -62,6 +64,11 @@ class RHCPolicy:
         self._solver: SubproblemSolver | None = self._given
         self._objective: Objective | None = None
         self._pending_wake = math.inf  # the κ last asked for (the simulator keeps only the latest)
+
+    @property
+    def parameters(self) -> dict[str, Any]:
+        """The controller's full settings (recorded with every run)."""
+        return {**as_dict(self.params), "solver": self._solver_name}
 
     # ------------------------------------------------------------------ Policy protocol
     def start(self, setup: RunSetup) -> None:
@@ -156,16 +163,16 @@ def wake_time(t: float, H: float) -> float:
     return w if w > t else round_time(t) + 1e-6
 
 
-def make_rhc_enum() -> RHCPolicy:
+def make_rhc_enum(**overrides: Any) -> RHCPolicy:
     """``rhc-enum``: RHC with the exhaustive enumeration of the paper."""
-    return RHCPolicy(RHCParams(), solver="enum")
+    return RHCPolicy(configure(RHCParams, overrides, method="rhc-enum"), solver="enum")
 
 
-def make_rhc_milp() -> RHCPolicy:
+def make_rhc_milp(**overrides: Any) -> RHCPolicy:
     """``rhc-milp``: RHC with the MILP of spec §3 (cvxpy + HiGHS)."""
-    return RHCPolicy(RHCParams(), solver="milp")
+    return RHCPolicy(configure(RHCParams, overrides, method="rhc-milp"), solver="milp")
 
 
-def make_rhc() -> RHCPolicy:
+def make_rhc(**overrides: Any) -> RHCPolicy:
     """``rhc``: RHC with the exact assignment solver (the fast path)."""
-    return RHCPolicy(RHCParams(), solver="fast")
+    return RHCPolicy(configure(RHCParams, overrides, method="rhc"), solver="fast")
