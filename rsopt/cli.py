@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
@@ -74,8 +76,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise InputError("--out is empty: give a folder for the run files")
     prepare_out(Path(args.out))
     instance = _load_instance(args)
-    result = run(instance, variant.method, seed=args.seed, objective=objective, opts=opts,
-                 overrides=dict(variant.overrides))
+    from rsopt.progress import RunProgress
+    from rsopt.runner import stop_rule
+
+    stop = stop_rule(instance, opts)
+    progress = RunProgress(label=f"{variant.label} on {instance.name}, seed {args.seed}", end_time=stop.end_time,
+                           deliveries=stop.deliveries, enabled=not args.quiet)
+    try:
+        result = run(instance, variant.method, seed=args.seed, objective=objective, opts=opts,
+                     overrides=dict(variant.overrides), monitor=progress)
+    finally:
+        progress.close()
     summary = write_run(Path(args.out), result, instance=instance, method=variant.label, objective=objective,
                         opts=opts, write_events=args.events)
     w, y = summary["W_min"]["mean"], summary["Y_min"]["mean"]
@@ -93,6 +104,76 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 130 if result.end_reason == "interrupted" else 0
 
 
+def _experiment_from_args(args: argparse.Namespace) -> Any:
+    from rsopt.compare import Experiment, load_experiment, parse_floats, parse_seeds
+    from rsopt.methods import parse_variants
+    from rsopt.runner import RunOptions
+
+    given = [f"--{k.replace('_', '-')}" for k in ("instance", "methods", "seeds") if getattr(args, k)]
+    if args.config:
+        if given:
+            raise InputError(f"--config gives the experiment: drop {', '.join(given)} (or drop --config)")
+        exp = load_experiment(args.config)
+        if args.run_timeout is not None:
+            exp = replace(exp, run_timeout=args.run_timeout)
+        if args.baseline is not None:
+            exp = replace(exp, baseline=args.baseline or None)
+        return exp
+    missing = [f for f in ("--instance", "--methods", "--seeds") if f not in given]
+    if missing:
+        raise InputError(f"give {', '.join(missing)} (or an experiment file with --config)")
+    timeout = args.run_timeout if args.run_timeout is not None else 1800.0
+    if not timeout > 0:
+        raise InputError(f"--run-timeout {timeout:g} is not a positive number of seconds")
+    opts = RunOptions(
+        vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
+        deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
+        check=args.check, engine=args.engine,
+    )
+    inst = _instances_module()
+    names = [x.strip() for x in args.instance.split(",")]
+    for n in names:
+        inst.get(n)  # an unknown name is one line now, not a failed row per run
+    return Experiment(
+        instances=tuple(names), variants=tuple(parse_variants(args.methods)),
+        seeds=tuple(parse_seeds(args.seeds)),
+        omegas=tuple(parse_floats(args.omega, flag="--omega", lo=0.0, hi=1.0)), options=opts,
+        baseline=(args.baseline if args.baseline is not None else "gh") or None, run_timeout=timeout,
+    )
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from rsopt.compare import console_table, sweep
+
+    exp = _experiment_from_args(args)
+    if not args.out.strip():
+        raise InputError("--out is empty: give a folder for the comparison")
+    command = "rsopt " + " ".join(shlex.quote(a) for a in (args.argv or []))
+    runs, code = sweep(exp, Path(args.out), workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                       force=args.force, command=command, progress=not args.quiet)
+    if len(runs):
+        print(console_table(runs, exp.baseline))
+    print(f"wrote {Path(args.out) / 'report.md'}, runs.csv, passengers.csv, figures/")
+    if code:
+        print(f"rsopt: stopped; {int(runs['status'].notna().sum())} finished runs kept: add --resume to finish",
+              file=sys.stderr)
+    return code
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """The options a run and a comparison share: fleet, demand, stop rule, engine."""
+    p.add_argument("--vehicles", type=int, help="fleet size (default: the instance's)")
+    p.add_argument("--capacity", type=int, help="seats per vehicle (default: the instance's)")
+    p.add_argument("--rate", type=float, help="requests per minute (TLC demand: resample at this rate)")
+    p.add_argument("--end-time", type=float, help="stop after this many simulated seconds")
+    p.add_argument("--deliveries", type=int, help="stop after this many measured deliveries")
+    p.add_argument("--warmup", type=float, help="seconds before measurement starts")
+    p.add_argument("--speed-factor-sigma", type=float, default=0.0,
+                   help="per-edge speed factor N(1, sigma) clipped to [0.8, 1.2] (default 0: free flow)")
+    p.add_argument("--engine", default="builtin", help="what moves the vehicles (default: builtin)")
+    p.add_argument("--check", action="store_true", help="assert the simulation invariants at every event")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rsopt", description=__doc__.splitlines()[0] if __doc__ else None)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -107,21 +188,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trips", help="your own TLC-style trip CSV, matched to --network")
     p.add_argument("--method", required=True,
                    help=f"one of: {', '.join(method_names())}; parameters as METHOD:name=value[+name=value]")
-    p.add_argument("--engine", default="builtin", help="what moves the vehicles (default: builtin)")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--omega", type=float, default=0.5, help="weight of waiting vs travel time, in [0, 1]")
+    p.add_argument("--seed", type=int, default=1, help="seed of the demand, the fleet and any noise (default 1)")
+    p.add_argument("--omega", type=float, default=0.5,
+                   help="weight of waiting against travel time, in [0, 1] (default 0.5)")
     p.add_argument("--out", required=True, help="folder for passengers.csv, decisions.csv, summary.json")
-    p.add_argument("--vehicles", type=int, help="fleet size (default: the instance's)")
-    p.add_argument("--capacity", type=int, help="seats per vehicle (default: the instance's)")
-    p.add_argument("--rate", type=float, help="requests per minute (TLC demand: resample at this rate)")
-    p.add_argument("--end-time", type=float, help="stop after this many simulated seconds")
-    p.add_argument("--deliveries", type=int, help="stop after this many measured deliveries")
-    p.add_argument("--warmup", type=float, help="seconds before measurement starts")
-    p.add_argument("--speed-factor-sigma", type=float, default=0.0,
-                   help="per-edge speed factor N(1, sigma) clipped to [0.8, 1.2] (default 0: free flow)")
-    p.add_argument("--check", action="store_true", help="assert the simulation invariants at every event")
+    _add_run_options(p)
     p.add_argument("--events", action="store_true", help="also write the full event log events.csv")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or progress lines on stderr")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("compare", help="run several methods on the same instances and seeds, and compare them",
+                       description="Run every combination of instance, method variant, seed and omega; write "
+                       "runs.csv, passengers.csv, report.md and figures/ (docs/compare.md).")
+    p.add_argument("--instance", help="shipped instance names, comma-separated")
+    p.add_argument("--methods", help="method variants, comma-separated: METHOD[:name=value[+name=value]]")
+    p.add_argument("--seeds", help="seeds: a list 1,2,3 or a range 1-10 (or both: 1-5,9)")
+    p.add_argument("--omega", default="0.5", help="omega values, comma-separated (default 0.5)")
+    p.add_argument("--config", help="a TOML experiment file instead of --instance/--methods/--seeds")
+    p.add_argument("--baseline", help="the variant every method is compared with, seed by seed (default gh; "
+                   "'' for none)")
+    p.add_argument("--out", required=True, help="folder of the comparison")
+    _add_run_options(p)
+    p.add_argument("--workers", type=int, help="parallel runs on this machine (default: the number of cores)")
+    p.add_argument("--scheduler", help="address of a Dask distributed scheduler to run on instead")
+    p.add_argument("--run-timeout", type=float, help="wall seconds after which a run is stopped and marked "
+                   "(default 1800)")
+    p.add_argument("--resume", action="store_true", help="finish a comparison in --out, skipping finished runs")
+    p.add_argument("--force", action="store_true", help="start again in an --out that holds a comparison")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or progress lines on stderr")
+    p.set_defaults(func=cmd_compare)
 
     for ep in sorted(entry_points(group="rsopt.commands"), key=lambda e: e.name):
         ep.load()(sub)
@@ -130,7 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    args.argv = argv
     try:
         return int(args.func(args))
     except InputError as exc:
