@@ -26,6 +26,9 @@ from rsopt.errors import InputError
 from rsopt.model import Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop
 from rsopt.params import as_dict, configure
 
+#: Pickup insertion costs of :class:`GreedyInsertionConfig`.
+PICK_COSTS = ("system", "own_wait")
+
 
 @dataclass(frozen=True)
 class GreedyInsertionConfig:
@@ -40,8 +43,11 @@ class GreedyInsertionConfig:
     """
 
     retry_on: tuple[EventKind, ...] = (EventKind.DROPOFF, EventKind.PICKUP, EventKind.JOIN)
+    cost: str = "system"
 
     def __post_init__(self) -> None:
+        if self.cost not in PICK_COSTS:
+            raise InputError(f"gh: cost {self.cost!r} is not one of {', '.join(PICK_COSTS)}")
         kinds = []
         for k in self.retry_on:
             try:
@@ -65,12 +71,16 @@ class PickChoice:
 
 
 def best_pick_insertion(
-    state: StateView, plans: dict[int, Plan], passenger: int, objective: Objective
+    state: StateView, plans: dict[int, Plan], passenger: int, objective: Objective, *, cost: str = "system"
 ) -> tuple[PickChoice | None, int]:
     """Cheapest insertion of ``pick passenger`` over all vehicles, and how many positions were tried.
 
-    Vehicles that are leaving take no new requests. Ties: lowest vehicle id, then lowest position.
+    ``cost`` is ``"system"`` (increase of ``J_j``) or ``"own_wait"`` (the passenger's own weighted
+    waiting), see :class:`GreedyInsertionConfig`. Vehicles that are leaving take no new requests.
+    Ties: lowest vehicle id, then lowest position.
     """
+    if cost not in PICK_COSTS:
+        raise InputError(f"gh: cost {cost!r} is not one of {', '.join(PICK_COSTS)}")
     pick = Stop.pick(passenger)
     found: list[PickChoice] = []
     evaluated = 0
@@ -79,7 +89,7 @@ def best_pick_insertion(
             continue
         plan = plans[j]
         table = stop_table(state, j, (*plan, pick), objective)
-        ins = cheapest_insertion(table, np.arange(len(plan)), len(plan))
+        ins = cheapest_insertion(table, np.arange(len(plan)), len(plan), own=cost == "own_wait")
         evaluated += len(plan) + 1
         if ins is not None:
             found.append(PickChoice(j, ins.position, ins.delta, table.plan(ins.sequence), ins.evaluated))
@@ -90,20 +100,22 @@ def best_pick_insertion(
 
 
 class GreedyInsertionPolicy:
-    """GH as a dispatch policy (method name ``gh``).
+    """GH as a dispatch policy (method names ``gh`` and ``gh-paper``).
 
     Parameters
     ----------
     config
         Settings; the defaults follow spec §5 with the retry events noted in
         :class:`GreedyInsertionConfig`.
+    name
+        The method name the policy reports.
     """
 
-    name = "gh"
     node_arrival_epochs = False
 
-    def __init__(self, config: GreedyInsertionConfig | None = None) -> None:
+    def __init__(self, config: GreedyInsertionConfig | None = None, *, name: str = "gh") -> None:
         self.config = config if config is not None else GreedyInsertionConfig()
+        self.name = name
         self._objective: Objective | None = None
         self._queue: list[int] = []
 
@@ -141,7 +153,7 @@ class GreedyInsertionPolicy:
         if self._queue and kinds.intersection(self.config.retry_on):
             still: list[int] = []
             for i in self._queue:
-                choice, n = best_pick_insertion(state, plans, i, obj)
+                choice, n = best_pick_insertion(state, plans, i, obj, cost=self.config.cost)
                 evaluated += n
                 retried += 1
                 if choice is None:
@@ -155,7 +167,7 @@ class GreedyInsertionPolicy:
         for i in new:
             if i not in state.waiting or i in self._queue:
                 continue
-            choice, n = best_pick_insertion(state, plans, i, obj)
+            choice, n = best_pick_insertion(state, plans, i, obj, cost=self.config.cost)
             evaluated += n
             if choice is None:
                 self._queue.append(i)
@@ -185,3 +197,13 @@ class GreedyInsertionPolicy:
 def make_gh(**overrides: Any) -> GreedyInsertionPolicy:
     """``gh``: GH with :class:`GreedyInsertionConfig` defaults changed by ``overrides``."""
     return GreedyInsertionPolicy(configure(GreedyInsertionConfig, overrides, method="gh"))
+
+
+#: The preset of ``gh-paper``: the paper's §V read literally (the new passenger's own waiting only).
+PAPER = GreedyInsertionConfig(cost="own_wait")
+
+
+def make_gh_paper(**overrides: Any) -> GreedyInsertionPolicy:
+    """``gh-paper``: GH costing a pickup by the new passenger's own waiting only; ``overrides`` on top."""
+    return GreedyInsertionPolicy(configure(GreedyInsertionConfig, overrides, method="gh-paper", base=PAPER),
+                                 name="gh-paper")

@@ -333,14 +333,37 @@ def insertion_deltas(
     return seqs, delta
 
 
-def cheapest_insertion(
+def own_costs(
     table: StopTable, base: Sequence[int] | np.ndarray, new: int, *, first: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """The inserted stop's *own* cost at every position ``first..len(base)`` (the paper's GH read literally).
+
+    For a pick that is ``μ_w (a_new − φ)``, the new passenger's predicted waiting; the delays it
+    causes to the other stops are not counted. Returns the sequences and the costs (``inf`` where
+    capacity or order is violated or a stop is unreachable), as :func:`insertion_deltas` does.
+    """
+    base = np.asarray(base, dtype=np.int64).reshape(-1)
+    n = len(base)
+    if not 0 <= first <= n:
+        raise InputError(f"insertion: first position {first} is not in 0..{n}")
+    if table.partner[new] >= 0:
+        raise InputError("insertion: the own cost of a drop whose pick is not on board is not defined")
+    seqs = fill(interleavings(n, 1)[first:], base, np.array([[new]]))[0]
+    ev = evaluate(table, seqs)
+    at = np.arange(first, n + 1)  # row k holds the new stop at position first + k
+    own = table.weight[new] * (ev.arrival[np.arange(len(at)), at] - table.ref[new])
+    return seqs, np.where(ev.feasible & np.isfinite(own), own, np.inf)
+
+
+def cheapest_insertion(
+    table: StopTable, base: Sequence[int] | np.ndarray, new: int, *, first: int = 0, own: bool = False
 ) -> Insertion | None:
     """Cheapest feasible insertion of stop ``new`` into ``base`` (ties: earliest position).
 
-    ``None`` when no position is feasible.
+    With ``own`` the cost is the new stop's own (:func:`own_costs`), otherwise the increase of
+    ``J`` over the whole sequence (:func:`insertion_deltas`). ``None`` when no position is feasible.
     """
-    seqs, delta = insertion_deltas(table, base, new, first=first)
+    seqs, delta = (own_costs if own else insertion_deltas)(table, base, new, first=first)
     k = first_minimum(delta)
     if k < 0:
         return None

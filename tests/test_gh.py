@@ -438,3 +438,71 @@ def test_simulated_runs_hold_invariants(seed: int) -> None:
     assert pol.decisions > 0
     assert set(res.decisions["kind"]) <= {"insert-pick", "insert-drop", "retry"}
     assert (res.decisions["candidates"] > 0).all()
+
+
+# ------------------------------------------------------------------------------------- gh-paper (own waiting)
+def gh_paper(net: RoadNetwork) -> GreedyInsertionPolicy:
+    from baselines.gh import make_gh_paper
+
+    pol = make_gh_paper()
+    pol.start(RunSetup(net, Fleet([4, 4], [1.0, 1.0], (node_point(0), node_point(0))), ORACLE))
+    return pol
+
+
+def test_gh_paper_ignores_the_delay_to_passengers_on_board() -> None:
+    """Vehicle 0 at node 5 carries 3 riders to node 10, vehicle 1 is empty at node 0, a request at node 3.
+
+    ``gh``: vehicle 0 costs 0.05·2 + 3·0.05·4 = 0.70 at best (0.60 after its drops), vehicle 1 costs
+    0.05·3 = 0.15, so vehicle 1. ``gh-paper`` counts only the new passenger's wait: 0.05·2 = 0.10 for
+    vehicle 0 against 0.15, so vehicle 0 takes it first.
+    """
+    net = line_graph(11)
+    board = [riding(i, 10, 0) for i in (1, 2, 3)]
+    s = state(net, [veh(0, 5, onboard=[1, 2, 3], plan=(D(1), D(2), D(3))), veh(1, 0)], [waiting(4, 3)], board)
+    plans = {0: (D(1), D(2), D(3)), 1: ()}
+    sys_choice, _ = best_pick_insertion(s, plans, 4, ORACLE)
+    own_choice, _ = best_pick_insertion(s, plans, 4, ORACLE, cost="own_wait")
+    assert sys_choice is not None and own_choice is not None
+    assert (sys_choice.vehicle, sys_choice.position, sys_choice.delta) == (1, 0, pytest.approx(0.15))
+    assert (own_choice.vehicle, own_choice.position, own_choice.delta) == (0, 0, pytest.approx(0.10))
+    assert gh(net).decide(s, alpha(0.0, 4)).controls == {1: (P(4),)}  # type: ignore[union-attr]
+    d = gh_paper(net).decide(s, alpha(0.0, 4))
+    assert d is not None and d.controls == {0: (P(4), D(1), D(2), D(3))}
+
+
+def test_gh_paper_puts_a_pickup_before_an_earlier_one_it_delays() -> None:
+    """Vehicle 0 at node 0 is going to pick 1 at node 2; a request at node 4, vehicle 1 at node 10.
+
+    ``gh``: after pick 1 (0.05·(2+4) − 0.05·2 = 0.20) beats before it (0.05·(4+6) − 0.10 = 0.40) and
+    vehicle 1 (0.05·6 = 0.30). ``gh-paper``: the new passenger waits 4 either way (0.20, a tie), so
+    the earliest position wins and passenger 1's pickup is pushed back to t = 6.
+    """
+    net = line_graph(11)
+    s = state(net, [veh(0, 0, plan=(P(1),)), veh(1, 10)], [waiting(1, 2), waiting(2, 4)])
+    plans = {0: (P(1),), 1: ()}
+    sys_choice, _ = best_pick_insertion(s, plans, 2, ORACLE)
+    own_choice, _ = best_pick_insertion(s, plans, 2, ORACLE, cost="own_wait")
+    assert sys_choice is not None and own_choice is not None
+    assert (sys_choice.vehicle, sys_choice.plan, sys_choice.delta) == (0, (P(1), P(2)), pytest.approx(0.20))
+    assert (own_choice.vehicle, own_choice.plan, own_choice.delta) == (0, (P(2), P(1)), pytest.approx(0.20))
+
+
+def test_gh_paper_inserts_drops_like_gh() -> None:
+    """At a pickup both variants insert the drop by the increase of everyone's cost (spec §5's π rule)."""
+    net = line_graph(6)
+    s = state(net, [veh(0, 2, onboard=[1, 2], plan=(D(1),))], [], [riding(1, 4, 0), riding(2, 0, 0, rho=1.0)], t=1.0)
+    a = gh(net).decide(s, [Event(1.0, EventKind.PICKUP, vehicle=0, passenger=2)])
+    b = gh_paper(net).decide(s, [Event(1.0, EventKind.PICKUP, vehicle=0, passenger=2)])
+    assert a is not None and b is not None and a.controls == b.controls
+
+
+def test_gh_cost_setting_is_validated_and_recorded() -> None:
+    """``cost`` accepts only its two readings; ``gh`` records ``system``, ``gh-paper`` records ``own_wait``."""
+    from rsopt.methods import make_policy
+
+    with pytest.raises(InputError, match="cost"):
+        GreedyInsertionConfig(cost="everyone")
+    assert make_policy("gh").parameters["cost"] == "system"  # type: ignore[attr-defined]
+    pol = make_policy("gh-paper")
+    assert pol.name == "gh-paper" and pol.parameters["cost"] == "own_wait"  # type: ignore[attr-defined]
+    assert make_policy("gh-paper", {"cost": "system"}).parameters["cost"] == "system"  # type: ignore[attr-defined]
