@@ -5,9 +5,12 @@ eq. 28) or the full solve: build the subproblem of Algorithm 1 (:mod:`solvers.rh
 exactly with a registered subproblem solver, and send every vehicle whose target changes a plan of
 length 0 (IDLE) or 1, asking for a wake-up at ``t_k + H_k`` (A5).
 
-Three methods are registered: ``rhc-enum`` (the paper's enumeration), ``rhc-milp`` (cvxpy + HiGHS)
-and ``rhc`` (the exact assignment solver). They differ only in the solver, so they take the same
-decisions (the tests check it with ``lexmin``).
+Six methods are registered, two presets of parameters times three solvers: ``rhc``, ``rhc-enum``,
+``rhc-milp`` run the chosen readings (:data:`~solvers.rhc_params.CHOSEN`), ``rhc-paper``,
+``rhc-paper-enum``, ``rhc-paper-milp`` the spec's literal ones (:data:`~solvers.rhc_params.PAPER`,
+``RHCParams()``); ``-enum`` is the paper's enumeration, ``-milp`` cvxpy + HiGHS, the plain name the
+exact assignment solver. Within a preset they differ only in the solver, so they take the same
+decisions (the tests check it with ``lexmin``). Overrides apply on top of the preset.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from rsopt.errors import InputError, PolicyError
 from rsopt.model import IDLE, Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop, round_time
 from rsopt.params import as_dict, configure
 from solvers.rhc_build import build_subproblem, make_context, threshold_rule
-from solvers.rhc_params import RHCParams
+from solvers.rhc_params import CHOSEN, PAPER, RHCParams
 from solvers.subproblem import SolveStatus, SubproblemSolver
 
 #: Method name of each solver name.
@@ -44,9 +47,13 @@ class RHCPolicy:
     solver
         Name of a registered subproblem solver (``"enum"``, ``"milp"``, ``"fast"``) or a solver
         object implementing :class:`~solvers.subproblem.SubproblemSolver`.
+    name
+        The method name the policy reports (default: from the solver, ``rhc``, ``rhc-enum``, ...).
     """
 
-    def __init__(self, params: RHCParams | None = None, solver: str | SubproblemSolver = "fast") -> None:
+    def __init__(
+        self, params: RHCParams | None = None, solver: str | SubproblemSolver = "fast", *, name: str | None = None
+    ) -> None:
         self.params = RHCParams() if params is None else params
         if not isinstance(self.params, RHCParams):
             raise InputError(f"RHC params {params!r} is not an RHCParams")
@@ -61,6 +68,8 @@ class RHCPolicy:
             self._given = solver
             self._solver_name = str(getattr(solver, "name", type(solver).__name__))
             self.name = f"rhc-{self._solver_name}"
+        if name is not None:
+            self.name = name
         self._solver: SubproblemSolver | None = self._given
         self._objective: Objective | None = None
         self._pending_wake = math.inf  # the κ last asked for (the simulator keeps only the latest)
@@ -163,16 +172,35 @@ def wake_time(t: float, H: float) -> float:
     return w if w > t else round_time(t) + 1e-6
 
 
-def make_rhc_enum(**overrides: Any) -> RHCPolicy:
-    """``rhc-enum``: RHC with the exhaustive enumeration of the paper."""
-    return RHCPolicy(configure(RHCParams, overrides, method="rhc-enum"), solver="enum")
-
-
-def make_rhc_milp(**overrides: Any) -> RHCPolicy:
-    """``rhc-milp``: RHC with the MILP of spec §3 (cvxpy + HiGHS)."""
-    return RHCPolicy(configure(RHCParams, overrides, method="rhc-milp"), solver="milp")
+def _make(method: str, base: RHCParams, solver: str, overrides: dict[str, Any]) -> RHCPolicy:
+    return RHCPolicy(configure(RHCParams, overrides, method=method, base=base), solver=solver, name=method)
 
 
 def make_rhc(**overrides: Any) -> RHCPolicy:
-    """``rhc``: RHC with the exact assignment solver (the fast path)."""
-    return RHCPolicy(configure(RHCParams, overrides, method="rhc"), solver="fast")
+    """``rhc``: the chosen readings (:data:`~solvers.rhc_params.CHOSEN`), exact assignment solver."""
+    return _make("rhc", CHOSEN, "fast", overrides)
+
+
+def make_rhc_enum(**overrides: Any) -> RHCPolicy:
+    """``rhc-enum``: the chosen readings, the paper's exhaustive enumeration."""
+    return _make("rhc-enum", CHOSEN, "enum", overrides)
+
+
+def make_rhc_milp(**overrides: Any) -> RHCPolicy:
+    """``rhc-milp``: the chosen readings, the MILP of spec §3 (cvxpy + HiGHS)."""
+    return _make("rhc-milp", CHOSEN, "milp", overrides)
+
+
+def make_rhc_paper(**overrides: Any) -> RHCPolicy:
+    """``rhc-paper``: the spec's literal readings (:data:`~solvers.rhc_params.PAPER`), assignment solver."""
+    return _make("rhc-paper", PAPER, "fast", overrides)
+
+
+def make_rhc_paper_enum(**overrides: Any) -> RHCPolicy:
+    """``rhc-paper-enum``: the literal readings, the paper's exhaustive enumeration."""
+    return _make("rhc-paper-enum", PAPER, "enum", overrides)
+
+
+def make_rhc_paper_milp(**overrides: Any) -> RHCPolicy:
+    """``rhc-paper-milp``: the literal readings, the MILP of spec §3 (cvxpy + HiGHS)."""
+    return _make("rhc-paper-milp", PAPER, "milp", overrides)

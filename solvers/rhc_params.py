@@ -135,3 +135,24 @@ def _real(x: object) -> bool:
 
 def _integer(x: object) -> bool:
     return isinstance(x, numbers.Integral) and not isinstance(x, bool)
+
+
+#: The spec's literal readings (its recommended A-items, ``RHCParams()`` exactly): methods ``rhc-paper``,
+#: ``rhc-paper-enum`` and ``rhc-paper-milp``.
+PAPER = RHCParams()
+
+#: The readings chosen for ``rhc``, ``rhc-enum`` and ``rhc-milp``: the one place they are set.
+#: Provisional (the best known before the ablation of issue 10): A21 ``exclusive_future``, A12
+#: ``sticky_target``, Λ = 120 s (A29) and μ = 0.75 (A14).
+CHOSEN = RHCParams(mu=0.75, discount_scale=120.0, sticky_target=True, exclusive_future=True)
+
+#: Presets by name (``rsopt crosscheck --preset``).
+PRESETS = {"rhc": CHOSEN, "rhc-paper": PAPER}
+
+
+def preset(name: str) -> RHCParams:
+    """The parameters of preset ``name`` (``rhc`` or ``rhc-paper``)."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise InputError(f"RHC preset {name!r} unknown; known: {', '.join(sorted(PRESETS))}") from None

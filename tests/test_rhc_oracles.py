@@ -476,12 +476,34 @@ def test_registered_solvers_reproduce_the_oracle_decisions(name: str) -> None:
         assert got == decision, label
 
 
-@pytest.mark.parametrize(("method", "solver"), [("rhc-enum", "enum"), ("rhc-milp", "milp"), ("rhc", "fast")])
+@pytest.mark.parametrize(
+    ("method", "solver"),
+    [("rhc-enum", "enum"), ("rhc-milp", "milp"), ("rhc", "fast"),
+     ("rhc-paper-enum", "enum"), ("rhc-paper-milp", "milp"), ("rhc-paper", "fast")],
+)
 def test_methods_are_registered_entry_points(method: str, solver: str) -> None:
-    """`rsopt run --method rhc-enum|rhc-milp|rhc` builds the RHC policy with the matching solver."""
+    """`rsopt run --method rhc[-paper][-enum|-milp]` builds the RHC policy with its preset and solver."""
+    from solvers.rhc_params import CHOSEN, PAPER
+
     pol = make_policy(method)
     assert isinstance(pol, RHCPolicy) and pol.name == method and pol.node_arrival_epochs
+    assert pol.params == (PAPER if method.startswith("rhc-paper") else CHOSEN)
     st = state(line(7), [veh(0, 0), veh(1, 6)], [waiting(0, 2)])
     pol.start(RunSetup(st.network, None, OBJ))  # type: ignore[arg-type]
     dec = pol.decide(st, [Event(0.0, EventKind.WAKE)])
     assert dec is not None and dec.stats["solver"] == solver and dict(dec.controls) == {0: (P(0),)}
+
+
+def test_presets() -> None:
+    """`rhc-paper` is `RHCParams()` exactly, `rhc` the chosen readings; overrides apply on top of the preset."""
+    from solvers.rhc_params import CHOSEN, PAPER, preset
+
+    assert PAPER == RHCParams() and preset("rhc-paper") is PAPER and preset("rhc") is CHOSEN
+    assert CHOSEN != PAPER
+    pol = make_policy("rhc", {"mu": "0.25"})
+    assert isinstance(pol, RHCPolicy) and pol.params == CHOSEN.replace(mu=0.25)
+    assert pol.parameters["sticky_target"] is CHOSEN.sticky_target
+    pol = make_policy("rhc-paper-milp", {"sticky_target": "true"})
+    assert isinstance(pol, RHCPolicy) and pol.params == PAPER.replace(sticky_target=True)
+    with pytest.raises(InputError, match="preset"):
+        preset("rhc-best")
