@@ -20,10 +20,12 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import numpy as np
+
 from rsopt.errors import InputError, PolicyError
 from rsopt.model import IDLE, Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop, round_time
 from rsopt.params import as_dict, configure
-from solvers.rhc_build import build_subproblem, make_context, threshold_rule
+from solvers.rhc_build import build_subproblem, make_context, threshold_rule, wake_horizon
 from solvers.rhc_params import CHOSEN, PAPER, RHCParams
 from solvers.subproblem import SolveStatus, SubproblemSolver
 
@@ -138,6 +140,7 @@ class RHCPolicy:
                 f"policy {self.name!r}: solver {self._solver_name!r} returned {sol.status.value} at t={state.time}"
             )
         controls: dict[int, Plan] = {}
+        moving = np.asarray(sol.choice) >= 0
         for k, j in enumerate(sp.vehicles):
             c = int(sol.choice[k])
             if c < 0:
@@ -147,10 +150,14 @@ class RHCPolicy:
                 plan = (Stop.drop(i),) if int(sp.pair_kind[c]) == 0 else (Stop.pick(i),)
             if tuple(state.vehicles[int(j)].plan) != plan:
                 controls[int(j)] = plan
+        # Wake at the horizon of the vehicles that move (docs/formulation.md, departure 8): an idle
+        # vehicle next to a target would otherwise re-wake the controller every H_k, for nothing.
+        wake_h = info.H if moving.all() else wake_horizon(info.context, moving)
         stats = dict(sp.describe())
         stats.update(
             {
                 "H_k": info.H,
+                "H_wake": wake_h,
                 "objective": float(sol.value),
                 "changes": len(controls),
                 "build_s": t1 - t0,
@@ -159,7 +166,7 @@ class RHCPolicy:
                 "trigger": trigger,
             }
         )
-        self._pending_wake = wake_time(state.time, info.H)
+        self._pending_wake = wake_time(state.time, wake_h)
         return Decision(controls, wake_at=self._pending_wake, kind="full", stats=stats)
 
 

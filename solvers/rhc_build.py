@@ -374,25 +374,47 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
 
 
 # ============================================================================ step 1: H_k (eq. 11-12)
-def planning_horizon(ctx: Context) -> float:
+def planning_horizon(ctx: Context, vehicles: np.ndarray | None = None) -> float:
     """``H_k``: the least travel time from a vehicle to a feasible target at positive distance.
 
     Pickups count only for vehicles that can pick (the paper's ``d = ∞`` for full vehicles);
     zero-distance and unreachable targets are left out, and none at all gives ``inf`` (A6).
+    ``vehicles`` (a boolean mask over vehicle indices) restricts the minimum to those vehicles:
+    :func:`wake_horizon` uses it for the vehicles that move.
     """
+    use = np.ones(ctx.n_vehicles, dtype=bool) if vehicles is None else np.asarray(vehicles, dtype=bool)
     best = math.inf
-    if ctx.n_vehicles and ctx.n_waiting:
-        d = ctx.d_vw[ctx.can_pick]
+    rows = ctx.can_pick & use
+    if ctx.n_vehicles and ctx.n_waiting and rows.any():
+        d = ctx.d_vw[rows]
         ok = (d > ZERO_M) & np.isfinite(d)
         if ok.any():
-            tt = np.where(ok, d, np.inf) / ctx.speed[ctx.can_pick][:, None]
+            tt = np.where(ok, d, np.inf) / ctx.speed[rows][:, None]
             best = min(best, float(tt.min()))
     if len(ctx.onb_id):
         d = ctx.d_vo
-        ok = (d > ZERO_M) & np.isfinite(d)
+        ok = (d > ZERO_M) & np.isfinite(d) & use[ctx.onb_veh]
         if ok.any():
             best = min(best, float((d[ok] / ctx.speed[ctx.onb_veh[ok]]).min()))
     return best
+
+
+def wake_horizon(ctx: Context, moving: np.ndarray) -> float:
+    """When the controller wakes after a full solve: ``H_k`` over the vehicles that move under it.
+
+    Lemma L1 applied to the decision taken: a vehicle left IDLE stands still, so it cannot reach
+    any target, and its distances change nothing until some event happens. Counting it, as
+    ``t_k + H_k`` does, lets a vehicle idling millimetres from a target wake the controller every
+    ``H_k`` (1e-4 s to 1e-7 s was seen) to the same decision while simulated time barely advances:
+    the livelock of docs/formulation.md. This equals ``H_k`` whenever a vehicle attaining ``H_k``
+    moves; ``inf`` (no wake-up, the next event opens the next epoch) when nobody moves.
+
+    Parameters
+    ----------
+    moving
+        Boolean mask over vehicle indices: the vehicles whose control after the solve is a target.
+    """
+    return planning_horizon(ctx, vehicles=moving)
 
 
 # ============================================================================ step 2: travel values
