@@ -14,6 +14,11 @@ and all-IDLE. Candidates are visited by decreasing upper bound (``r + F`` of the
 other vehicle's best later ``F``, exclusivity ignored) and the visit stops once no bound beats the
 best value found, so usually only a few assignments are solved; the result is still exact.
 
+Vehicles without IDLE (``Subproblem.idle``, from ``loaded_never_idle``) keep their pairs worth
+``<= 0``, have no IDLE in their private column (no private column at all when they have no private
+pair), and an assignment that cannot give each of them a pair is infeasible (``-inf``); in R1 all-IDLE
+is then no candidate. Nothing else changes, so the path stays exact.
+
 Lexicographic minimum: spec §3 fix-and-resolve (:func:`~solvers.subproblem.lexmin_by_fixing`) over
 these exact solves, which handle fixes natively.
 """
@@ -29,6 +34,7 @@ from solvers.subproblem import (
     FREE,
     RewardMode,
     Solution,
+    SolveStatus,
     Subproblem,
     lexmin_by_fixing,
     register_solver,
@@ -51,7 +57,10 @@ class AssignmentSolver:
         solve_fixed = _r2_fixed if problem.reward_mode is RewardMode.R2 else _r1_fixed
         stats: dict[str, int] = {"assignments": 0}
         value, choice = solve_fixed(problem, free, stats)
-        assert choice is not None  # all-IDLE is always feasible without fixes
+        # Without fixes a choice always exists: all-IDLE, or each vehicle without IDLE on a drop of its own.
+        if choice is None:
+            return Solution(np.full(problem.n_vehicles, -1, dtype=np.int64), float("nan"), SolveStatus.INFEASIBLE,
+                            stats=stats)
         if lexmin:
             choice, value, resolves = lexmin_by_fixing(
                 problem, lambda fixed: solve_fixed(problem, fixed, stats), choice, value
@@ -64,10 +73,10 @@ def r1_candidate_values(problem: Subproblem) -> np.ndarray:
     """Values of all ``|Π|+1`` candidates of the R1 decomposition, unbounded (an oracle for tests).
 
     Entry ``k < |Π|`` is the best value with pair ``k`` the earliest selected pair (``-inf`` when no
-    such choice exists), the last entry is all-IDLE (0).
+    such choice exists), the last entry is all-IDLE (0; ``-inf`` when some vehicle has no IDLE).
     """
     out = np.empty(problem.n_pairs + 1)
-    out[-1] = 0.0
+    out[-1] = 0.0 if problem.all_idle_allowed else -np.inf
     free = np.full(problem.n_vehicles, FREE, dtype=np.int64)
     for k in range(problem.n_pairs):
         out[k] = _r1_candidate(problem, free, k, {})[0]
@@ -77,7 +86,9 @@ def r1_candidate_values(problem: Subproblem) -> np.ndarray:
 # --- the assignment core ------------------------------------------------------------------------------
 
 
-def max_assignment(problem: Subproblem, weight: np.ndarray, allowed: np.ndarray) -> tuple[float, np.ndarray]:
+def max_assignment(
+    problem: Subproblem, weight: np.ndarray, allowed: np.ndarray, must: np.ndarray | None = None
+) -> tuple[float, np.ndarray | None]:
     """Best choice with every vehicle IDLE (weight 0) or on one allowed pair, pickups exclusive.
 
     Parameters
@@ -88,47 +99,59 @@ def max_assignment(problem: Subproblem, weight: np.ndarray, allowed: np.ndarray)
         Value of each pair.
     allowed
         Which pairs may be chosen.
+    must
+        Vehicles that may not be IDLE (no IDLE option, not fixed); none if omitted.
 
     Returns
     -------
     value, choice
-        The optimum (sum of chosen weights) and a choice attaining it.
+        The optimum (sum of chosen weights) and a choice attaining it; ``(-inf, None)`` when the
+        vehicles in ``must`` cannot all be given an allowed pair.
     """
     pv, pk, pp = problem.pair_vehicle, problem.pair_kind, problem.pair_passenger
+    must = np.zeros(problem.n_vehicles, dtype=bool) if must is None else must
     choice = np.full(problem.n_vehicles, -1, dtype=np.int64)
-    use = np.flatnonzero(allowed & (weight > 0))  # a pair worth <= 0 never beats IDLE
+    # A pair worth <= 0 never beats IDLE, unless its vehicle has no IDLE.
+    use = np.flatnonzero(allowed & ((weight > 0) | must[pv]))
     if len(use) == 0:
-        return 0.0, choice
+        return (0.0, choice) if not must.any() else (-np.inf, None)
     # A pickup is shared when more than one vehicle may choose it; all other pairs are private.
     pick = pk[use] == 1
     _, inverse, counts = np.unique(pp[use][pick], return_inverse=True, return_counts=True)
     shared = np.zeros(len(use), dtype=bool)
     shared[pick] = counts[inverse] > 1
-    # Best private option per vehicle (IDLE = 0 included).
+    # Best private option per vehicle (IDLE = 0 included where the vehicle may idle).
     priv = use[~shared]
-    best = np.zeros(problem.n_vehicles)
+    best = np.where(must, -np.inf, 0.0)
     np.maximum.at(best, pv[priv], weight[priv])
     top = priv[weight[priv] == best[pv[priv]]]
     choice[pv[top]] = top
     sh = use[shared]
+    rows, row_of = np.unique(pv[sh], return_inverse=True)
+    if np.any(must & ~np.isfinite(best) & ~np.isin(np.arange(problem.n_vehicles), rows)):
+        return -np.inf, None  # a vehicle that must move has no allowed pair at all
     if len(sh) == 0:
         return float(best.sum()), choice
-    rows, row_of = np.unique(pv[sh], return_inverse=True)
     _, col_of = np.unique(pp[sh], return_inverse=True)
     n_rows, n_cols = len(rows), int(col_of.max()) + 1
-    # Columns: shared pickups, then one private column per row (its best private value or IDLE).
-    r_idx = np.concatenate([row_of, np.arange(n_rows)])
-    c_idx = np.concatenate([col_of, n_cols + np.arange(n_rows)])
-    w = np.concatenate([weight[sh], best[rows]])
-    if n_rows * (n_cols + n_rows) <= DENSE_CELLS:
-        mat = np.full((n_rows, n_cols + n_rows), -np.inf)
-        mat[r_idx, c_idx] = w
-        ri, ci = linear_sum_assignment(mat, maximize=True)
-    else:
-        # LAPJVsp needs nonzero weights: minimise (K - w) > 0; every row is matched, so this is exact.
-        K = float(w.max()) + 1.0
-        mat = sp.csr_array((K - w, (r_idx, c_idx)), shape=(n_rows, n_cols + n_rows))
-        ri, ci = min_weight_full_bipartite_matching(mat)
+    # Columns: shared pickups, then one private column per row (its best private value or IDLE),
+    # absent for a row that must move and has no private pair.
+    has_private = np.isfinite(best[rows])
+    r_idx = np.concatenate([row_of, np.arange(n_rows)[has_private]])
+    c_idx = np.concatenate([col_of, n_cols + np.arange(n_rows)[has_private]])
+    w = np.concatenate([weight[sh], best[rows][has_private]])
+    try:
+        if n_rows * (n_cols + n_rows) <= DENSE_CELLS:
+            mat = np.full((n_rows, n_cols + n_rows), -np.inf)
+            mat[r_idx, c_idx] = w
+            ri, ci = linear_sum_assignment(mat, maximize=True)
+        else:
+            # LAPJVsp needs nonzero weights: minimise (K - w) > 0; every row is matched, so this is exact.
+            K = float(w.max()) + 1.0
+            mat = sp.csr_array((K - w, (r_idx, c_idx)), shape=(n_rows, n_cols + n_rows))
+            ri, ci = min_weight_full_bipartite_matching(mat)
+    except ValueError:  # no full matching: some row that must move is left without a pair
+        return -np.inf, None
     on_shared = ci < n_cols
     veh = rows[ri[on_shared]]
     # Map each matched (row, shared column) cell back to its pair.
@@ -136,11 +159,16 @@ def max_assignment(problem: Subproblem, weight: np.ndarray, allowed: np.ndarray)
     order = np.argsort(key)
     chosen = sh[order[np.searchsorted(key[order], ri[on_shared] * n_cols + ci[on_shared])]]
     choice[veh] = chosen
-    value = float(best.sum() - best[veh].sum() + weight[chosen].sum())
+    value = float(best[np.isfinite(best)].sum() - best[veh][np.isfinite(best[veh])].sum() + weight[chosen].sum())
     return value, choice
 
 
 # --- R2 and R1 under fixes ----------------------------------------------------------------------------
+
+
+def _must(problem: Subproblem, fixed: np.ndarray) -> np.ndarray:
+    """The free vehicles that have no IDLE option."""
+    return (problem.options == problem.pair_count) & (fixed == FREE)
 
 
 def _fixed_parts(problem: Subproblem, fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -148,7 +176,8 @@ def _fixed_parts(problem: Subproblem, fixed: np.ndarray) -> tuple[np.ndarray, np
     pk, pp = problem.pair_kind, problem.pair_passenger
     fp = fixed[fixed >= 0]
     taken = pp[fp][pk[fp] == 1]
-    clash = len(np.unique(taken)) != len(taken)
+    # Two vehicles fixed on one pickup, or a vehicle without IDLE fixed IDLE.
+    clash = len(np.unique(taken)) != len(taken) or bool(np.any((fixed == -1) & (problem.options == problem.pair_count)))
     free_pairs = fixed[problem.pair_vehicle] == FREE
     free_pairs &= ~((pk == 1) & np.isin(pp, taken))
     return fp, free_pairs, clash
@@ -159,7 +188,9 @@ def _r2_fixed(problem: Subproblem, fixed: np.ndarray, stats: dict[str, int]) -> 
     if clash:
         return -np.inf, None
     stats["assignments"] += 1
-    value, choice = max_assignment(problem, problem.r + problem.F, free_pairs)
+    value, choice = max_assignment(problem, problem.r + problem.F, free_pairs, _must(problem, fixed))
+    if choice is None:
+        return -np.inf, None
     fixed_veh = fixed != FREE
     choice[fixed_veh] = fixed[fixed_veh]
     return value + float(np.sum(problem.r[fp] + problem.F[fp])), choice
@@ -179,7 +210,9 @@ def _r1_candidate(
     if clash or np.any(rank[fp] < rank[k]):
         return -np.inf, None
     stats["assignments"] = stats.get("assignments", 0) + 1
-    value, choice = max_assignment(problem, problem.F, free_pairs & (rank > rank[k]))
+    value, choice = max_assignment(problem, problem.F, free_pairs & (rank > rank[k]), _must(problem, trial))
+    if choice is None:
+        return -np.inf, None
     fixed_veh = trial != FREE
     choice[fixed_veh] = trial[fixed_veh]
     return value + float(problem.r[k] + np.sum(problem.F[fp])), choice
@@ -196,9 +229,12 @@ def _r1_fixed(problem: Subproblem, fixed: np.ndarray, stats: dict[str, int]) -> 
         first_fixed = fp[np.argmin(rank[fp])]
         cand = np.flatnonzero(free_pairs & (rank < rank[first_fixed]))
         cand = np.append(cand, first_fixed)
-    else:
+    elif problem.all_idle_allowed:
         best, best_choice = 0.0, fixed.copy()
         best_choice[best_choice == FREE] = -1
+        cand = np.flatnonzero(free_pairs)
+    else:  # some vehicle must take a pair, so all-IDLE is not a candidate
+        best, best_choice = -np.inf, None
         cand = np.flatnonzero(free_pairs)
     if len(cand) == 0:
         return best, best_choice
@@ -250,7 +286,7 @@ def _later_future_bound(problem: Subproblem, usable: np.ndarray, cand: np.ndarra
 def _same_vehicle_pairs(problem: Subproblem, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All (candidate position, pair of the same vehicle) index pairs."""
     v = problem.pair_vehicle[cand]
-    cnt = problem.options[v] - 1
+    cnt = problem.pair_count[v]
     ci = np.repeat(np.arange(len(cand)), cnt)
     start = np.repeat(problem.pair_offset[v], cnt)
     within = np.arange(len(ci)) - np.repeat(np.cumsum(cnt) - cnt, cnt)

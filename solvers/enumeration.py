@@ -2,7 +2,8 @@
 
 Joint choices are numbered in mixed radix over the vehicles that have options, vehicle 0 most
 significant and each vehicle's digit running over its pairs in stored order with IDLE last. That
-numbering *is* the lexicographic order of spec §0, so the lexicographic-minimum optimal decision is
+numbering *is* the lexicographic order of spec §0 (a vehicle without IDLE has only its pairs as
+digits), so the lexicographic-minimum optimal decision is
 the smallest number whose value is within ``ε`` of the optimum. Values are computed with numpy over
 chunks of consecutive numbers; a first pass finds the optimum and each chunk's maximum, a second
 pass recomputes only the first chunk that holds an optimal choice.
@@ -73,12 +74,13 @@ class _Tables:
 
     def __init__(self, problem: Subproblem) -> None:
         self.problem = problem
-        self.active = np.flatnonzero(problem.options > 1)
+        # Vehicles with a pair; a vehicle without IDLE has no IDLE digit (its pairs only).
+        self.active = np.flatnonzero(problem.pair_count > 0)
         self.m = len(self.active)
         self.radix = problem.options[self.active]
         width = int(self.radix.max()) if self.m else 0
         col = np.arange(width)
-        is_pair = col[None, :] < (self.radix - 1)[:, None]
+        is_pair = col[None, :] < problem.pair_count[self.active][:, None]
         pair = np.where(is_pair, problem.pair_offset[self.active][:, None] + col[None, :], -1)
         self.pair = pair  # pair index of (row, digit), -1 for IDLE and padding
         safe = np.where(is_pair, pair, 0)

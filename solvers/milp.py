@@ -3,7 +3,7 @@
 Columns of ``x``: one per pair (in pair order), then one IDLE column per vehicle. Rows, all built as
 sparse matrices times ``x`` (no Python loop of constraints):
 
-- assignment ``Σ_{g ∈ S_j⁺} x_{j,g} = 1`` per vehicle;
+- assignment ``Σ_{g ∈ S_j⁺} x_{j,g} = 1`` per vehicle, and ``x_{j,IDLE} = 0`` for a vehicle without IDLE;
 - exclusivity ``Σ_j x_{j,pick i} <= 1`` per shared pickup;
 - R1 only: ``z <= x``, ``earlier + (A-1) z <= A-1`` and ``x - z <= earlier``, where
   ``earlier_{j,g} = Σ_{(q,h) ∈ E(j,g)} x_{q,h}`` sums the other vehicles' pairs before ``(j,g)`` in ≺.
@@ -119,6 +119,9 @@ def formulate(
         x = cp.Variable(N, name="x", boolean=True)
     assign = sp.csr_array((np.ones(N), (np.concatenate([pv, np.arange(A)]), np.arange(N))), shape=(A, N))
     cons: list[cp.Constraint] = [assign @ x == 1]
+    no_idle = np.flatnonzero(sub.options == sub.pair_count)  # vehicles that must take a pair
+    if len(no_idle):
+        cons.append(x[n + no_idle] == 0)
     groups = sub.exclusivity_groups()
     if groups:
         cols = np.concatenate(groups)
@@ -168,7 +171,7 @@ def _earlier_explicit(sub: Subproblem) -> sp.csr_array:
 
 def _own_pairs(sub: Subproblem) -> tuple[np.ndarray, np.ndarray]:
     """All (pair, pair of the same vehicle) index pairs, the pair itself included."""
-    cnt = sub.options[sub.pair_vehicle] - 1
+    cnt = sub.pair_count[sub.pair_vehicle]
     ci = np.repeat(np.arange(sub.n_pairs), cnt)
     start = np.repeat(sub.pair_offset[sub.pair_vehicle], cnt)
     within = np.arange(len(ci)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
@@ -213,7 +216,7 @@ class CvxpyMilpSolver:
                 status = exc.status
         stats["milp_total_s"] = time.perf_counter() - t0
         if status is not SolveStatus.OPTIMAL or choice is None:
-            # All-IDLE is always feasible, so this is the caller's safe fallback; the value is not known.
+            # No choice is known; the caller must not apply it (the status says why).
             return Solution(np.full(problem.n_vehicles, -1, dtype=np.int64), float("nan"), status, stats)
         return Solution(choice, value, status, stats)
 

@@ -5,8 +5,8 @@ Two generators, both driven by an explicit ``numpy.random.Generator``:
 - :func:`random_subproblem` draws small subproblems (enumeration must stay cheap) from one of the
   :data:`PROFILES`, which cover the edge cases the solvers must get right: one vehicle, vehicles
   without options, all vehicles full (drops only), many exact ties, values of very different
-  magnitude, negative coefficients and ``τ̂`` ties across vehicles (the R1 order ≺ then falls back
-  to the vehicle index).
+  magnitude, negative coefficients, ``τ̂`` ties across vehicles (the R1 order ≺ then falls back
+  to the vehicle index) and vehicles without IDLE (``no_idle``).
 - :func:`fleet_subproblem` draws a subproblem shaped like an RHC epoch of a large fleet: vehicles and
   waiting passengers scattered over a plane of constant density, each vehicle with 1 to 6 options
   among its own drops and the nearest pickups, so pickups are shared among nearby vehicles.
@@ -37,6 +37,7 @@ PROFILES = (
     "scale",
     "tau_ties",
     "negative",
+    "no_idle",
 )
 
 
@@ -45,6 +46,7 @@ def subproblem_from_options(
     *,
     reward_mode: RewardMode | str = RewardMode.R2,
     vehicles: Sequence[int] | None = None,
+    idle: Sequence[bool] | None = None,
 ) -> Subproblem:
     """Build a :class:`Subproblem` from each vehicle's list of options, in any order.
 
@@ -56,6 +58,8 @@ def subproblem_from_options(
         R1 or R2.
     vehicles
         Vehicle ids, ascending; ``0..len(options)-1`` if omitted.
+    idle
+        Per vehicle, whether IDLE is an option (all if omitted).
     """
     rows: list[tuple[int, int, int, float, float, float]] = []
     for j, opts in enumerate(options):
@@ -75,6 +79,7 @@ def subproblem_from_options(
         F=np.array(cols[4], dtype=np.float64),
         tau=np.array(cols[5], dtype=np.float64),
         reward_mode=RewardMode(reward_mode),
+        idle=None if idle is None else np.array(idle, dtype=bool),
     )
 
 
@@ -111,7 +116,7 @@ def random_subproblem(
         if profile == "scale":
             scale = 10.0 ** rng.choice([-6, -3, 0, 3, 6])
             return float(scale * rng.random()), float(scale * rng.random() * 3)
-        if profile == "negative":
+        if profile in ("negative", "no_idle"):
             return float(rng.normal(0.5, 2.0)), float(rng.normal(0.0, 2.0))
         return float(rng.uniform(0.0, 5.0)), float(rng.uniform(0.0, 10.0) * (rng.random() < 0.8))
 
@@ -138,7 +143,9 @@ def random_subproblem(
                 opts.append((1, int(i), *coef(), tau(int(i))))
         options.append(opts)
     gaps = rng.integers(1, 4, size=n_veh)
-    return subproblem_from_options(options, reward_mode=mode, vehicles=(np.cumsum(gaps) + 10).tolist())
+    # "no_idle": vehicles with a drop lose IDLE half the time (loaded_never_idle), so must take a pair.
+    idle = [not (profile == "no_idle" and any(o[0] == 0 for o in opts) and rng.random() < 0.5) for opts in options]
+    return subproblem_from_options(options, reward_mode=mode, vehicles=(np.cumsum(gaps) + 10).tolist(), idle=idle)
 
 
 def fleet_subproblem(
@@ -149,6 +156,7 @@ def fleet_subproblem(
     capacity: int = 4,
     max_options: int = 6,
     speed: float = 10.0,
+    loaded_never_idle: bool = False,
 ) -> Subproblem:
     """A subproblem shaped like one RHC epoch of a fleet of ``n_vehicles``.
 
@@ -157,6 +165,7 @@ def fleet_subproblem(
     (loads uniform in ``0..capacity``) and, unless full, pickups of the nearest waiting passengers, so
     that nearby vehicles compete for the same pickups. ``τ̂`` is distance over ``speed`` (m/s); the
     rewards follow the spec's shape (``μ (T - age)``, future rewards a discounted sum of a few).
+    With ``loaded_never_idle`` a vehicle with a drop among its options has no IDLE.
     """
     if n_vehicles < 1:
         raise InputError("fleet_subproblem: n_vehicles must be >= 1")
@@ -190,7 +199,8 @@ def fleet_subproblem(
                 t = float(np.round(d[i] / speed, 3))
                 opts.append((1, int(i), mu * (horizon - wait_age[i] - t), future(), t))
         options.append(opts)
-    return subproblem_from_options(options, reward_mode=reward_mode)
+    idle = [not (loaded_never_idle and any(o[0] == 0 for o in opts)) for opts in options]
+    return subproblem_from_options(options, reward_mode=reward_mode, idle=idle)
 
 
 _FIELDS = ("pair_vehicle", "pair_kind", "pair_passenger", "r", "F", "tau")
@@ -203,6 +213,7 @@ def save_cases(path: str | Path, problems: Sequence[Subproblem]) -> None:
         "vehicle_offsets": np.cumsum([0] + [p.n_vehicles for p in problems]),
         "pair_offsets": np.cumsum([0] + [p.n_pairs for p in problems]),
         "reward_mode": np.array([p.reward_mode.value for p in problems], dtype="U2"),
+        "idle": np.concatenate([p.options > p.pair_count for p in problems]) if problems else np.zeros(0, bool),
     }
     for name in _FIELDS:
         parts = [getattr(p, name) for p in problems]
@@ -225,10 +236,13 @@ def load_cases(path: str | Path) -> list[Subproblem]:
         for c, mode in enumerate(data["reward_mode"]):
             pairs = slice(int(po[c]), int(po[c + 1]))
             fields = {name: data[name][pairs] for name in _FIELDS}
+            veh = slice(int(vo[c]), int(vo[c + 1]))
             out.append(
                 Subproblem(
-                    vehicles=data["vehicles"][int(vo[c]) : int(vo[c + 1])],
+                    vehicles=data["vehicles"][veh],
                     reward_mode=RewardMode(str(mode)),
+                    # Files written before vehicles could lack IDLE have no "idle": every vehicle may idle.
+                    idle=data["idle"][veh] if "idle" in data.files else None,
                     **fields,
                 )
             )

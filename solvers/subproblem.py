@@ -67,6 +67,9 @@ class Subproblem:
         Immediate reward, future reward and predicted arrival time ``τ̂`` (s) of every pair.
     reward_mode
         R2 (sum of every vehicle's ``r + F``) or R1 (sum of ``F`` plus the earliest pair's ``r``).
+    idle
+        Per vehicle, whether IDLE is one of its options (default: for every vehicle). A vehicle
+        without it must take one of its pairs, so it needs at least one (``loaded_never_idle``).
     """
 
     vehicles: np.ndarray
@@ -77,8 +80,10 @@ class Subproblem:
     F: np.ndarray
     tau: np.ndarray
     reward_mode: RewardMode = RewardMode.R2
+    idle: np.ndarray | None = None
     # Derived.
-    options: np.ndarray = field(init=False, repr=False)  # options per vehicle, IDLE included
+    options: np.ndarray = field(init=False, repr=False)  # options per vehicle, IDLE included where allowed
+    pair_count: np.ndarray = field(init=False, repr=False)  # pairs per vehicle
     pair_offset: np.ndarray = field(init=False, repr=False)  # first pair index of each vehicle
     pair_rank: np.ndarray = field(init=False, repr=False)  # position of each pair in the order ≺
 
@@ -112,14 +117,19 @@ class Subproblem:
             if not (np.all(np.isfinite(r)) and np.all(np.isfinite(F)) and np.all(np.isfinite(tau))):
                 raise InputError("subproblem: coefficients must be finite")
         counts = np.bincount(pv, minlength=len(veh)) if n else np.zeros(len(veh), dtype=np.int64)
+        idle = np.ones(len(veh), dtype=bool) if self.idle is None else np.array(self.idle, dtype=bool).reshape(-1)
+        if len(idle) != len(veh):
+            raise InputError("subproblem: idle needs one entry per vehicle")
+        if np.any(~idle & (counts == 0)):
+            raise InputError("subproblem: a vehicle without IDLE has no pair to take")
         offset = np.concatenate([[0], np.cumsum(counts)[:-1]]) if len(veh) else np.zeros(0, np.int64)
         # ≺ on pairs: (round(τ̂, 1e-6), vehicle) lexicographic; pairs of one vehicle never compete.
         rank = np.empty(n, dtype=np.int64)
         rank[np.lexsort((pv, np.round(tau, 6)))] = np.arange(n)
         for name, arr in (
             ("vehicles", veh), ("pair_vehicle", pv), ("pair_kind", pk), ("pair_passenger", pp),
-            ("r", r), ("F", F), ("tau", tau), ("options", counts + 1), ("pair_offset", offset),
-            ("pair_rank", rank),
+            ("r", r), ("F", F), ("tau", tau), ("options", counts + idle), ("pair_count", counts),
+            ("pair_offset", offset), ("pair_rank", rank), ("idle", idle),
         ):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
@@ -134,8 +144,14 @@ class Subproblem:
         return len(self.pair_vehicle)
 
     @property
+    def all_idle_allowed(self) -> bool:
+        """Whether every vehicle may be IDLE (then all-IDLE is a feasible choice)."""
+        assert self.idle is not None
+        return bool(self.idle.all())
+
+    @property
     def joint_choices(self) -> int:
-        """``Π_j (|S_j| + 1)``: the joint choices enumeration visits (exclusivity not applied)."""
+        """``Π_j |S_j⁺|``: the joint choices enumeration visits (exclusivity not applied)."""
         return math.prod(int(k) for k in self.options)
 
     def exclusivity_groups(self) -> list[np.ndarray]:
@@ -149,11 +165,15 @@ class Subproblem:
     def value(self, choice: np.ndarray) -> float:
         """The objective of a joint choice (pair index per vehicle, -1 for IDLE); reference code.
 
-        Raises ``ValueError`` for an infeasible choice (a pair of another vehicle, a shared pickup).
+        Raises ``ValueError`` for an infeasible choice (a pair of another vehicle, a shared pickup,
+        IDLE for a vehicle without it).
         """
         choice = np.asarray(choice, dtype=np.int64)
         if len(choice) != self.n_vehicles:
             raise ValueError("choice must have one entry per vehicle")
+        assert self.idle is not None
+        if np.any((choice < 0) & ~self.idle):
+            raise ValueError("choice leaves a vehicle IDLE that has no IDLE option")
         sel = choice[choice >= 0]
         if np.any(self.pair_vehicle[sel] != np.flatnonzero(choice >= 0)):
             raise ValueError("choice picks a pair of another vehicle")
@@ -235,7 +255,7 @@ def lexmin_by_fixing(
     """Spec §3 fix-and-resolve: the lexicographic-minimum choice among those within ``ε`` of ``best``.
 
     For each vehicle in index order, its options are tried in key order (pairs in stored order, then
-    IDLE), each fixed on top of the earlier fixes, and the first whose optimum under the fixes is
+    IDLE where allowed), each fixed on top of the earlier fixes, and the first whose optimum under the fixes is
     ``>= best - ε`` is kept. Options after the incumbent's are never tried (the incumbent satisfies
     the fixes and is within ``ε``, so its option qualifies), and the incumbent moves to every accepted
     re-solve; this gives the spec's answer with fewer re-solves.
@@ -262,7 +282,7 @@ def lexmin_by_fixing(
     resolves = 0
     for j in range(problem.n_vehicles):
         start = int(problem.pair_offset[j])
-        stop = start + int(problem.options[j]) - 1 if incumbent[j] < 0 else int(incumbent[j])
+        stop = start + int(problem.pair_count[j]) if incumbent[j] < 0 else int(incumbent[j])
         for k in range(start, stop):
             fixed[j] = k
             resolves += 1

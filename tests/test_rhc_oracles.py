@@ -86,7 +86,8 @@ class BruteForce:
     name = "brute"
 
     def solve(self, problem: Subproblem, *, lexmin: bool = False) -> Solution:
-        opts = [[int(p) for p in np.flatnonzero(problem.pair_vehicle == k)] + [-1]
+        opts = [[int(p) for p in np.flatnonzero(problem.pair_vehicle == k)]
+                + ([-1] if problem.options[k] > problem.pair_count[k] else [])
                 for k in range(problem.n_vehicles)]
         scored = []
         for c in itertools.product(*opts):

@@ -50,7 +50,8 @@ CAPTURED = [p for f in sorted(CASE_DIR.glob("*.npz")) for p in load_cases(f)]
 def brute_force(problem: Subproblem) -> tuple[float, np.ndarray]:
     """Optimum and lexicographic-minimum optimal choice by looping over ``Subproblem.value``."""
     per_vehicle = [
-        [*range(int(problem.pair_offset[j]), int(problem.pair_offset[j] + problem.options[j] - 1)), -1]
+        [*range(int(problem.pair_offset[j]), int(problem.pair_offset[j] + problem.pair_count[j]))]
+        + ([-1] if problem.options[j] > problem.pair_count[j] else [])
         for j in range(problem.n_vehicles)
     ]
     scored = []
@@ -159,11 +160,29 @@ HAND = {
     # R1 tie: (a, b) and (a, IDLE) are both 5; vehicle 1 takes b (before IDLE in key order).
     "R1 tie keeps vehicle 1 busy": ([[(1, 0, 5.0, 0.0, 2.0)], [(1, 1, 1.0, 0.0, 2.0)]], ("r1",), 5.0, [0, 1]),
 }
+# Vehicles without IDLE (loaded_never_idle): they must take a pair, even one worth < 0.
+HAND_IDLE = {
+    # Vehicle 0 must move: the drop (-1) frees pickup a for vehicle 1 (3): 2 beats (a, IDLE) = 1;
+    # in R1 vehicle 1's a (τ 2) is the earliest of (d, a): 3.
+    "no IDLE R2": [False, True],
+    "no IDLE R1": [False, True],
+    # One vehicle that must move, every option negative in total: the least bad, -0.1.
+    "no IDLE, all negative": [False],
+    # R1: vehicle 0 must drop at τ 1, so its r = 1 is the earliest; vehicle 1's r = 5 cannot count.
+    "no IDLE R1 earliest": [False, True],
+}
+_NO_IDLE = [[(0, 5, -1.0, 0.0, 5.0), (1, 0, 1.0, 0.0, 1.0)], [(1, 0, 3.0, 0.0, 2.0)]]
+HAND.update({
+    "no IDLE R2": (_NO_IDLE, ("r2",), 2.0, [0, 2]),
+    "no IDLE R1": (_NO_IDLE, ("r1",), 3.0, [0, 2]),
+    "no IDLE, all negative": ([[(0, 5, -1.0, 0.5, 3.0), (1, 0, 0.2, -0.3, 1.0)]], BOTH, -0.1, [1]),
+    "no IDLE R1 earliest": ([[(0, 5, 1.0, 0.0, 1.0)], [(1, 0, 5.0, 0.0, 2.0)]], ("r1",), 1.0, [0, 1]),
+})
 HAND_CASES = [(case, mode) for case, (_, modes, _, _) in HAND.items() for mode in modes]
 
 
 def hand(case: str, mode: str = "r2") -> Subproblem:
-    return subproblem_from_options(HAND[case][0], reward_mode=mode)
+    return subproblem_from_options(HAND[case][0], reward_mode=mode, idle=HAND_IDLE.get(case))
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -231,6 +250,7 @@ def subproblems(draw: st.DrawFn, mode: str, max_vehicles: int = 4, max_waiting: 
 
     wait_tau = [tau() for _ in range(n_wait)]
     options = []
+    idle = []
     onboard = 100
     for _ in range(n_veh):
         full = draw(st.booleans())
@@ -242,7 +262,9 @@ def subproblems(draw: st.DrawFn, mode: str, max_vehicles: int = 4, max_waiting: 
             for i in draw(st.lists(st.integers(0, n_wait - 1), unique=True, max_size=3)):
                 opts.append((1, i, coef(), coef(), wait_tau[i] if shared_tau else tau()))
         options.append(opts)
-    return subproblem_from_options(options, reward_mode=mode)
+        # A vehicle with a drop may lack IDLE (loaded_never_idle).
+        idle.append(not (any(o[0] == 0 for o in opts) and draw(st.booleans())))
+    return subproblem_from_options(options, reward_mode=mode, idle=idle)
 
 
 HYPOTHESIS = settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -323,7 +345,7 @@ def test_case_files_round_trip(tmp_path: Path) -> None:
     assert len(back) == len(problems)
     for a, b in zip(problems, back, strict=True):
         assert a.reward_mode is b.reward_mode
-        for field in ("vehicles", "pair_vehicle", "pair_kind", "pair_passenger", "r", "F", "tau"):
+        for field in ("vehicles", "pair_vehicle", "pair_kind", "pair_passenger", "r", "F", "tau", "idle"):
             np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
     with pytest.raises(InputError, match="not a subproblem case file"):
@@ -338,8 +360,8 @@ def test_fleet_subproblems_fast_equals_milp(mode: str) -> None:
     """On fleet-shaped subproblems (shared nearby pickups) the fast path equals the MILP."""
     rng = np.random.default_rng(5)
     sizes = (40, 40, 60) if mode == "r2" else (6, 8, 10)
-    for n in sizes:
-        problem = fleet_subproblem(rng, n, reward_mode=mode)
+    for k, n in enumerate(sizes):
+        problem = fleet_subproblem(rng, n, reward_mode=mode, loaded_never_idle=k == 1)
         fast = INSTANCES["fast"].solve(problem)
         ref = INSTANCES["milp"].solve(problem)
         assert fast.value == pytest.approx(ref.value, rel=1e-7)
@@ -353,10 +375,14 @@ def test_sparse_matching_back_end(monkeypatch: pytest.MonkeyPatch) -> None:
     rng = np.random.default_rng(13)
     for _ in range(150):
         assert_conforms(random_subproblem(rng), names=["fast"])
-    big = fleet_subproblem(rng, 300)
-    sparse_value = AssignmentSolver().solve(big).value
-    monkeypatch.setattr(assignment, "DENSE_CELLS", 10**9)
-    assert AssignmentSolver().solve(big).value == pytest.approx(sparse_value, rel=1e-12)
+    for _ in range(40):
+        assert_conforms(random_subproblem(rng, profile="no_idle"), names=["fast"])
+    for loaded_never_idle in (False, True):
+        big = fleet_subproblem(rng, 300, loaded_never_idle=loaded_never_idle)
+        monkeypatch.setattr(assignment, "DENSE_CELLS", 0)
+        sparse_value = AssignmentSolver().solve(big).value
+        monkeypatch.setattr(assignment, "DENSE_CELLS", 10**9)
+        assert AssignmentSolver().solve(big).value == pytest.approx(sparse_value, rel=1e-12)
 
 
 def test_fast_r1_bounds_prune_candidates() -> None:
@@ -484,3 +510,25 @@ def test_registry_holds_every_solver() -> None:
         solver = factory()
         assert solver.name == name and callable(solver.solve)
     assert isinstance(RewardMode("r1"), RewardMode)
+
+
+def test_vehicle_without_idle() -> None:
+    """A vehicle without IDLE needs a pair; fixing it IDLE is infeasible in every solver's fixes; its
+    all-IDLE choice is not a value."""
+    problem = hand("no IDLE R2")
+    assert problem.options.tolist() == [2, 2] and problem.pair_count.tolist() == [2, 1]
+    assert problem.joint_choices == 4 and not problem.all_idle_allowed
+    with pytest.raises(ValueError, match="IDLE"):
+        problem.value(np.array([-1, 2]))
+    with pytest.raises(InputError, match="no pair"):
+        subproblem_from_options([[]], idle=[False])
+    with pytest.raises(InputError, match="one entry per vehicle"):
+        subproblem_from_options([[(0, 1, 1.0, 0.0, 1.0)]], idle=[False, True])
+    form = formulate(problem, fixable=True)
+    value, choice = CvxpyMilpSolver().solve_with_fixes(problem, form, np.array([-1, FREE]))
+    assert value == -np.inf and choice is None
+    for mode in ("r2", "r1"):
+        p = hand("no IDLE R2", mode)
+        fixed = np.array([-1, FREE])
+        assert assignment._r2_fixed(p, fixed, {"assignments": 0})[1] is None
+        assert assignment._r1_fixed(p, fixed, {"assignments": 0})[1] is None
