@@ -23,10 +23,11 @@ import numpy as np
 
 from rsopt.errors import InputError
 from rsopt.model import Objective
+from rsopt.params import as_dict, configure
 from rsopt.simulator import StopRule, simulate
 from solvers.registry import load_solvers
 from solvers.rhc import RHCPolicy
-from solvers.rhc_params import RHCParams
+from solvers.rhc_params import PRESETS, RHCParams, preset
 from solvers.subproblem import RewardMode, Solution, SolveStatus, Subproblem, SubproblemSolver, SubproblemTooLarge
 
 VALUE_RTOL = 1e-7
@@ -50,10 +51,13 @@ class RecordingSolver:
 
 
 def capture(
-    instance: Any, n: int, seed: int, *, vehicles: int | None = None, max_runs: int = 50
+    instance: Any, n: int, seed: int, *, vehicles: int | None = None, max_runs: int = 50,
+    params: RHCParams | None = None,
 ) -> tuple[list[Subproblem], dict[str, Any]]:
     """Run RHC on ``instance`` with seeds ``seed, seed+1, ...`` until ``n`` non-trivial subproblems were
-    seen, then sample ``n`` of them (seeded). Returns the sample and where it came from."""
+    seen, then sample ``n`` of them (seeded). ``params`` are the controller's (default: the literal
+    preset ``RHCParams()``). Returns the sample and where it came from."""
+    params = RHCParams() if params is None else params
     if n < 1:
         raise InputError(f"--cases {n} is not >= 1")
     pool: list[Subproblem] = []
@@ -65,7 +69,7 @@ def capture(
         stop = StopRule(end_time=instance.end_time_s, deliveries=instance.deliveries, warmup=instance.warmup_s)
         until = stop.end_time if stop.end_time is not None else stop.warmup + 4 * 3600.0
         simulate(instance.network, instance.make_fleet(s, vehicles=vehicles),
-                 instance.make_requests(s, until_s=until), RHCPolicy(RHCParams(), solver=rec), Objective(),
+                 instance.make_requests(s, until_s=until), RHCPolicy(params, solver=rec), Objective(),
                  stop=stop, seed=s)
         pool.extend(rec.seen)
         trivial += rec.trivial
@@ -139,10 +143,11 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
     import instances
 
     inst = instances.get(args.instance)
+    params = crosscheck_params(args.preset, args.params)
     save = _save_path(args.save) if args.save else None
     modes = [RewardMode(args.reward_mode)] if args.reward_mode else [RewardMode.R2, RewardMode.R1]
     t0 = time.perf_counter()
-    cases, origin = capture(inst, args.cases, args.seed, vehicles=args.vehicles)
+    cases, origin = capture(inst, args.cases, args.seed, vehicles=args.vehicles, params=params)
     capture_s = time.perf_counter() - t0
     if save is not None:
         from solvers.random_subproblems import save_cases
@@ -156,6 +161,9 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
     res = crosscheck(cases, modes, dict(load_solvers()))
     sizes = np.array([c.n_vehicles for c in cases]), np.array([c.n_pairs for c in cases])
     joint = np.array([float(min(c.joint_choices, 10**300)) for c in cases])
+    changed = {k: v for k, v in as_dict(params).items() if v != as_dict(RHCParams())[k]}
+    print(f"RHC preset {args.preset}" + (f", params {args.params}" if args.params else "")
+          + f" (differs from the literal readings in: {', '.join(sorted(changed)) or 'nothing'})")
     print(f"{len(cases)} subproblems from {origin['runs']} RHC run(s) of {inst.name} (pool {origin['pool']}, "
           f"{origin['trivial_skipped']} without pairs skipped; capture {capture_s:.1f} s); "
           f"vehicles {sizes[0].min()}-{sizes[0].max()}, pairs {sizes[1].min()}-{sizes[1].max()}, "
@@ -173,11 +181,27 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
     for line in res["examples"]:
         print(f"mismatch: {line}")
     summary = {
-        "instance": inst.name, "seed": args.seed, "cases": len(cases), "modes": [m.value for m in modes],
+        "instance": inst.name, "seed": args.seed, "preset": args.preset, "params": as_dict(params),
+        "cases": len(cases), "modes": [m.value for m in modes],
+        "loaded_never_idle_cases": int(sum(not c.all_idle_allowed for c in cases)),
         "mismatches": mismatches, "max_abs_gap": res["max_abs_gap"], "solvers": out_solvers,
     }
     print(json.dumps(summary))
     return 1 if mismatches else 0
+
+
+def crosscheck_params(preset_name: str, text: str | None) -> RHCParams:
+    """The preset's parameters with ``name=value[+name=value...]`` overrides on top (typed by field)."""
+    base = preset(preset_name)
+    overrides: dict[str, str] = {}
+    for part in (text or "").split("+"):
+        if not part.strip():
+            continue
+        key, eq, value = part.partition("=")
+        if not eq or not key.strip() or not value.strip():
+            raise InputError(f"--params {text!r}: {part!r} is not name=value")
+        overrides[key.strip()] = value.strip()
+    return configure(RHCParams, overrides, method=preset_name, base=base)
 
 
 def _save_path(arg: str) -> Path:
@@ -198,6 +222,9 @@ def register(sub: Any) -> None:
     p.add_argument("--instance", default="nyc-10x10")
     p.add_argument("--reward-mode", choices=["r1", "r2"], help="one mode (default: both)")
     p.add_argument("--vehicles", type=int, help="fleet size of the runs the states come from")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="rhc-paper",
+                   help="RHC readings of the runs the states come from (default: rhc-paper, the literal ones)")
+    p.add_argument("--params", help="RHC parameter overrides on top of the preset: name=value[+name=value...]")
     p.add_argument("--save", help="also write the sampled subproblems to this .npz file (test cases)")
     p.add_argument("--save-max-joint", type=int, default=200_000,
                    help="with --save: keep only subproblems with at most this many joint choices")

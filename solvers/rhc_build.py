@@ -211,6 +211,7 @@ class Context:
     nb_o: np.ndarray  # (O, K) waiting rows by (d(r_i, o_l), l)
     wait_row: Mapping[int, int]
     onb_row: Mapping[int, int]
+    ride_cost: np.ndarray  # (A,) ride_charge·μ_y·Ŷ_j: what a pickup's own ride is charged, undiscounted
 
     @property
     def n_vehicles(self) -> int:
@@ -360,8 +361,13 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
         nb_w = np.zeros((w, 0), dtype=np.int64)
     nb_o = np.argsort(d_ow, axis=1, kind="stable")[:, :k_nb] if w else np.zeros((len(onb), 0), np.int64)
 
+    D = params.distance_scale(net)
+    ride_cost = np.zeros(a)
+    if params.ride_charge > 0 and a:
+        ride_cost = params.ride_charge * objective.mu_y * mean_ride_m(state, D) / speed
+
     return Context(
-        t=t, net=net, mu=params.mu, D=params.distance_scale(net), w_max=objective.w_max,
+        t=t, net=net, mu=params.mu, D=D, w_max=objective.w_max,
         y_max=objective.y_max, mu_w=objective.mu_w, mu_y=objective.mu_y, T=objective.horizon_T,
         lam_length=params.discount_length(objective),
         veh_id=np.array(vids, dtype=np.int64), veh_pos=veh_pos, load=load, cap=cap, speed=speed,
@@ -370,7 +376,28 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
         onb_id=onb_id, onb_veh=onb_veh, onb_dest=tuple(odest), rho=rho,
         d_vw=d_vw, d_vo=d_vo, d_ww=d_ww, d_wo=d_wo, d_ow=d_ow, d_oo=d_oo, nb_w=nb_w, nb_o=nb_o,
         wait_row={int(i): r for r, i in enumerate(wids)}, onb_row={int(i): r for r, i in enumerate(onb_id)},
+        ride_cost=ride_cost,
     )
+
+
+def mean_ride_m(state: StateView, D: float) -> float:
+    """The mean direct ride ``d(o_i, r_i)`` of the passengers on board the fleet, in meters; ``D/2`` if none.
+
+    The estimate of an unknown ride for ``ride_charge`` (A31): destinations are revealed at pickup
+    (A17), so the rides in progress are the sample at hand. Passengers on board are more often the
+    long rides (they stay on board longer), so it errs long.
+    """
+    starts: list[Point] = []
+    ends: list[Point] = []
+    for p in state.onboard.values():
+        if p.destination is not None:
+            starts.append(p.origin)
+            ends.append(p.destination)
+    if not starts:
+        return D / 2.0
+    d = pair_distances(state.network, starts, ends)
+    d = d[np.isfinite(d)]
+    return float(d.mean()) if len(d) else D / 2.0
 
 
 # ============================================================================ step 1: H_k (eq. 11-12)
@@ -571,14 +598,16 @@ class ActiveSets:
     active: dict[int, tuple[Target, ...]]
 
 
-def active_targets(ctx: Context, H: float, *, sticky: bool = False) -> ActiveSets:
+def active_targets(ctx: Context, H: float, *, sticky: bool = False, own_drop: bool = False) -> ActiveSets:
     """The active target sets ``S_j`` (spec §2.5, A6, A12).
 
     At every horizon point ``x`` of ``F_j`` and time ``t_k + H_k``, the targets of largest ``V̄``
     (every waiting pickup and the vehicle's own drops; ties within ε all kept) are collected; the
     union is intersected with ``Φ_j``, with the argmax over ``Φ_j`` as fallback when that is empty.
     Zero-distance feasible targets join ``S_j`` directly. Targets unreachable from the vehicle are
-    never candidates (their arrival time would be infinite).
+    never candidates (their arrival time would be infinite). With ``sticky`` the current target joins
+    when feasible (A12); with ``own_drop`` a loaded vehicle whose ``S_j`` has no drop gets its drop of
+    largest ``V̄`` at ``(x_j, t_k + H_k)`` (``t_k`` when ``H_k = ∞``), ties by id (``loaded_never_idle``).
     """
     a = ctx.n_vehicles
     points: dict[int, tuple[Point, ...]] = {}
@@ -602,8 +631,23 @@ def active_targets(ctx: Context, H: float, *, sticky: bool = False) -> ActiveSet
             g = _feasible_target(ctx, k, u)
             if g is not None and math.isfinite(ctx.dist_from_vehicle(k, g)):
                 s.add(g)
+        if own_drop and ctx.load[k] > 0 and not any(g[0] == _DROP for g in s):
+            g = _best_own_drop(ctx, k, ctx.t + H if math.isfinite(H) else ctx.t)
+            if g is not None:
+                s.add(g)
         active[k] = tuple(sorted(s, key=ctx.key))
     return ActiveSets(points, raw, active)
+
+
+def _best_own_drop(ctx: Context, k: int, t: float) -> Target | None:
+    """The reachable drop of vehicle index ``k`` of largest ``V̄`` at ``(x_j, t)``; ties: lowest id."""
+    rows = np.array(ctx.onboard_rows(k), dtype=np.int64)
+    rows = rows[np.isfinite(ctx.d_vo[rows])]
+    if len(rows) == 0:
+        return None
+    v = (ctx.age_o(t) + ctx.prox(ctx.d_vo) + drop_bonus(ctx, t))[rows]
+    best = float(v.max())
+    return (_DROP, int(rows[np.flatnonzero(v >= best - tolerance(best))[0]]))
 
 
 def _feasible_target(ctx: Context, k: int, stop: Stop) -> Target | None:
@@ -789,7 +833,8 @@ def future_route(
     From ``c_g`` at ``τ̂_{j,g}``, repeatedly go to the eligible target of ``T_{k,j} \\ {g}`` with the
     largest ``V̄`` at the current point and time (drops always, pickups while a seat is free; ties by
     canonical key), with ``V̄`` evaluated in the simulated state: load, known onboard destinations
-    and the pool of waiting passengers. A picked passenger keeps its seat to the end (A31).
+    and the pool of waiting passengers. A picked passenger keeps its seat to the end (A31); with
+    ``ride_charge`` each future pickup's reward is net of its estimated ride (``ctx.ride_cost``).
     """
     tau = ctx.t + ctx.dist_from_vehicle(k, g) / float(ctx.speed[k])
     kind, row = g
@@ -813,6 +858,8 @@ def future_route(
         tau = tau + ctx.dist_between(pos, theta) / v
         lam = discount(tau - ctx.t, ctx.lam_length)
         rew = ctx.reward(theta, tau)
+        if theta[0] == _PICK:
+            rew -= float(ctx.ride_cost[k])  # the picked passenger's own ride (A31, ride_charge)
         total += lam * rew
         pos = theta
         rem.remove(theta)
@@ -899,7 +946,7 @@ def build_subproblem(
     """
     ctx = make_context(state, params, objective) if ctx is None else ctx
     H = planning_horizon(ctx)
-    act = active_targets(ctx, H, sticky=params.sticky_target)
+    act = active_targets(ctx, H, sticky=params.sticky_target, own_drop=params.loaded_never_idle)
     ranks, _ = priority_ranks(ctx, params.b, params.gamma)
     fut = future_sets(ctx, ranks)
     if params.exclusive_future:
@@ -914,6 +961,8 @@ def build_subproblem(
             f, steps = future_route(ctx, k, g, fut[k])
             if params.exclusive_future and g[0] == _PICK and int(holder[g[1]]) not in (-1, k):
                 f -= float(charge[g[1]])
+            if g[0] == _PICK and ctx.ride_cost[k] > 0:  # its own ride (A31, ride_charge)
+                f -= discount(tau - ctx.t, ctx.lam_length) * float(ctx.ride_cost[k])
             pv.append(k)
             pk.append(g[0])
             pp.append(ctx.key(g)[1])
@@ -926,6 +975,7 @@ def build_subproblem(
         vehicles=ctx.veh_id, pair_vehicle=np.array(pv, dtype=np.int64), pair_kind=np.array(pk, dtype=np.int64),
         pair_passenger=np.array(pp, dtype=np.int64), r=np.array(rr, dtype=np.float64),
         F=np.array(ff, dtype=np.float64), tau=np.array(tt, dtype=np.float64), reward_mode=params.mode,
+        idle=_idle_options(ctx, act.active, params.loaded_never_idle),
     )
     vid = [int(j) for j in ctx.veh_id]
     info = BuildInfo(
@@ -941,6 +991,17 @@ def build_subproblem(
         tau=taus,
     )
     return sp, info
+
+
+def _idle_options(ctx: Context, active: Mapping[int, Sequence[Target]], loaded_never_idle: bool) -> np.ndarray:
+    """Whether each vehicle has IDLE: all do, except, with ``loaded_never_idle``, a loaded vehicle with
+    a drop in ``S_j`` (a private option, so the subproblem stays feasible)."""
+    idle = np.ones(ctx.n_vehicles, dtype=bool)
+    if loaded_never_idle:
+        for k in range(ctx.n_vehicles):
+            if ctx.load[k] > 0 and any(g[0] == _DROP for g in active.get(k, ())):
+                idle[k] = False
+    return idle
 
 
 # ============================================================================ eq. 28: threshold rule

@@ -53,6 +53,15 @@ class RHCParams:
         the vehicle that holds it in ``T_{k,q}``. Kept separable by charging the pair the discounted
         reward that pickup earns the holder (at the holder's direct arrival), so no passenger is
         counted twice. Off: the literal reading (only ``j``'s own target leaves ``T_{k,j}``).
+    ride_charge
+        A31's other reading: a planned pickup's own ride is charged. Every pickup, first target or in
+        a future route, costs ``ride_charge·λ(τ − t_k)·μ_y·Ŷ_j`` in ``F``, ``τ`` its predicted time and
+        ``Ŷ_j`` the mean direct ride of the passengers now on board the fleet over the vehicle's speed
+        (``D/2`` when nobody is). 0 (default): the literal reading, pickups look free; >= 0.
+    loaded_never_idle
+        A vehicle with passengers on board has no IDLE option; one of its own drops is added to
+        ``S_j`` when ``S_j`` has none, so it always has a target of its own. Off: the literal reading
+        (``S_j ∪ {IDLE}`` for every vehicle).
     enum_limit
         Largest number of joint choices the enumeration solver may visit (``rhc-enum``).
     lexmin
@@ -70,6 +79,8 @@ class RHCParams:
     replan_on_zeta: bool = True
     sticky_target: bool = False
     exclusive_future: bool = False
+    ride_charge: float = 0.0
+    loaded_never_idle: bool = False
     enum_limit: int = 2_000_000
     lexmin: bool = False
 
@@ -98,7 +109,9 @@ class RHCParams:
                 f"RHC reward_mode {self.reward_mode!r} is not one of {', '.join(m.value for m in RewardMode)}"
             ) from None
         object.__setattr__(self, "reward_mode", mode)
-        for name in ("replan_on_zeta", "sticky_target", "exclusive_future", "lexmin"):
+        if not (_real(self.ride_charge) and math.isfinite(self.ride_charge) and self.ride_charge >= 0):
+            raise InputError(f"RHC ride_charge {self.ride_charge!r} is not a finite number >= 0")
+        for name in ("replan_on_zeta", "sticky_target", "exclusive_future", "loaded_never_idle", "lexmin"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"RHC {name} {getattr(self, name)!r} is not true or false")
         if not _integer(self.enum_limit) or self.enum_limit < 1:
