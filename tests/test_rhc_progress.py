@@ -37,17 +37,19 @@ class KeepIdle:
         self.inner = AssignmentSolver()
 
     def solve(self, problem: Subproblem, *, lexmin: bool = False) -> Solution:
-        keep = ~np.isin(problem.vehicles[problem.pair_vehicle], sorted(self.idle))
+        forced = np.isin(problem.vehicles, sorted(self.idle))
+        keep = ~forced[problem.pair_vehicle]
         index = np.flatnonzero(keep)
         sub = Subproblem(
             vehicles=problem.vehicles, pair_vehicle=problem.pair_vehicle[keep], pair_kind=problem.pair_kind[keep],
             pair_passenger=problem.pair_passenger[keep], r=problem.r[keep], F=problem.F[keep],
             tau=problem.tau[keep], reward_mode=problem.reward_mode,
+            idle=(problem.options > problem.pair_count) | forced,  # the adversary overrides loaded_never_idle
         )
         sol = self.inner.solve(sub, lexmin=lexmin)
         choice = np.full(problem.n_vehicles, -1, dtype=np.int64)
         choice[sol.choice >= 0] = index[sol.choice[sol.choice >= 0]]
-        return Solution(choice, problem.value(choice))
+        return Solution(choice, sol.value)  # the adversary may idle a vehicle the problem would not
 
 
 def batch_limit(n: int):
@@ -107,7 +109,11 @@ def test_run_with_a_vehicle_idling_next_to_a_passenger_finishes(gap: float, repl
 
 
 # ------------------------------------------------------------------------------- property: random runs
-PRESETS = {"rhc-paper": PAPER, "rhc": CHOSEN}
+PRESETS = {
+    "rhc-paper": PAPER,
+    "rhc": CHOSEN,
+    "rhc+new-readings": CHOSEN.replace(ride_charge=1.0, loaded_never_idle=True),
+}
 
 
 def _random_run(seed: int, preset: str, mode: RewardMode, replan: bool, *, adversary: bool):
@@ -143,14 +149,15 @@ def _random_run(seed: int, preset: str, mode: RewardMode, replan: bool, *, adver
 @pytest.mark.parametrize("mode", [RewardMode.R2, RewardMode.R1])
 @pytest.mark.parametrize("replan", [True, False])
 def test_random_short_runs_advance_time(preset: str, mode: RewardMode, replan: bool) -> None:
-    """Seeded random runs (3x3 grid, 2-3 vehicles, some a hair from a junction, one vehicle kept idle
-    in every other run): each ends, and full solves stay within a small multiple of the other events.
+    """Seeded random runs of each preset (and the chosen one with the new readings on) on a 3x3 grid,
+    2-3 vehicles, some a hair from a junction with requests right there, one of those kept idle in
+    every other run: each ends, and wake-ups stay within a small multiple of the other events.
 
     A wake-up is the only epoch that no simulator event causes; each one is followed by a vehicle
     having driven to a target point, so their number is bounded by the events and the stops passed.
     """
     for k in range(3):
-        seed = 1000 * k + 17 * (mode is RewardMode.R1) + 3 * replan + (preset == "rhc")
+        seed = 1000 * k + 17 * (mode is RewardMode.R1) + 3 * replan + sorted(PRESETS).index(preset)
         res = _random_run(seed, preset, mode, replan, adversary=k % 2 == 1)
         assert res.end_reason in ("end time reached", "no more events"), res.end_reason
         ev = res.events
