@@ -154,3 +154,18 @@ def _all_solvers_agree(sp):
         assert sol.choice.tolist() == ref.choice.tolist(), name
         out.append(sol)
     return out
+
+
+@settings(max_examples=20, deadline=None)
+@given(case=cases)
+def test_every_preset_with_every_new_reading_solvers_agree(case: dict) -> None:
+    """On random states, the subproblems of each preset, alone and with both new readings on, in both
+    reward modes: every registered solver gives the brute-force optimum and lexicographic minimum."""
+    st, params, obj = _setup(case)
+    varying = {"mu": params.mu, "D_m": params.D_m, "b": params.b, "discount": params.discount, "lexmin": True}
+    for base in (PAPER, CHOSEN):
+        for extra in ({}, {"ride_charge": 1.0, "loaded_never_idle": True}):
+            for mode in ("r2", "r1"):
+                p = base.replace(**varying, **extra, reward_mode=mode)
+                sp, _ = build_subproblem(st, p, obj)
+                _all_solvers_agree(sp)
