@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, fields
+from multiprocessing.context import BaseContext
 from pathlib import Path
 from typing import Any
 
@@ -440,9 +441,11 @@ def _run_pool(todo: Sequence[RunSpec], workers: int, run_timeout: float | None,
 
     # Not "fork": a forked copy of a process that has run HiGHS inherits its thread pool without the
     # threads and spins forever. A fork server starts clean and preloads the code once.
+    ctx: BaseContext
     if "forkserver" in mp.get_all_start_methods():
-        ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["rsopt.compare", "rsopt.simulator", "instances"])
+        server = mp.get_context("forkserver")
+        server.set_forkserver_preload(["rsopt.compare", "rsopt.simulator", "instances"])
+        ctx = server
     else:
         ctx = mp.get_context("spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
