@@ -92,6 +92,9 @@ class Instance:
         What makes the request stream.
     data_files
         The shipped files the instance is built from.
+    sumo_net
+        The SUMO network file the network was read from (the ``sumo`` engine cuts it to the
+        network's edges); ``None`` where the network is synthetic or came from OSM.
     """
 
     name: str
@@ -107,6 +110,7 @@ class Instance:
     end_time_s: float | None
     demand_model: Demand
     data_files: tuple[str, ...] = ()
+    sumo_net: Path | None = None
 
     def __post_init__(self) -> None:
         if not (isinstance(self.vehicles, (int, np.integer)) and self.vehicles >= 0):
@@ -221,6 +225,7 @@ def _aa_downtown() -> Instance:
         network=net, vehicles=7, capacity=CAPACITY, speed_mps=SPEED_MPS,
         demand=demand.describe(), rate_per_min=demand.rate_per_min,
         warmup_s=WARMUP_S, deliveries=30, end_time_s=None, demand_model=demand, data_files=(AA_NET,),
+        sumo_net=_data(AA_NET),
     )
 
 
@@ -236,7 +241,7 @@ def _tlc_instance(
         name=name, description=description, network=net, vehicles=vehicles, capacity=CAPACITY,
         speed_mps=SPEED_MPS, demand=demand.describe(), rate_per_min=demand.rate_per_min,
         warmup_s=WARMUP_S, deliveries=deliveries, end_time_s=None, demand_model=demand,
-        data_files=(MIDTOWN_NET, TLC_HEAD, TLC_SAMPLE),
+        data_files=(MIDTOWN_NET, TLC_HEAD, TLC_SAMPLE), sumo_net=_data(MIDTOWN_NET),
     )
 
 
@@ -349,4 +354,5 @@ def custom(
         network=net, vehicles=vehicles, capacity=capacity, speed_mps=SPEED_MPS,
         demand=demand.describe(), rate_per_min=demand.rate_per_min,
         warmup_s=warmup, deliveries=None, end_time_s=end, demand_model=demand, data_files=files,
+        sumo_net=Path(network_path) if str(network_path).lower().endswith((".net.xml", ".net.xml.gz")) else None,
     )

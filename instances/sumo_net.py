@@ -231,3 +231,90 @@ def load_network(path: str | Path, *, name: str | None = None) -> RoadNetwork:
     raise InputError(
         f"network file {str(path)!r}: unknown type (expected .net.xml, .net.xml.gz, .osm, .osm.xml or .osm.xml.gz)"
     )
+
+
+def connection_network(
+    path: str | Path, *, name: str, vclass: str = "passenger", min_connection_m: float = 0.1
+) -> tuple[RoadNetwork, dict[str, str]]:
+    """A turn-expanded network that respects SUMO's lane-to-lane connections (turn restrictions).
+
+    Every SUMO edge ``e`` becomes an edge from a node ``e/0`` (its tail) to a node ``e/1`` (its head);
+    every connection from edge ``a`` to edge ``b`` open to ``vclass`` becomes an edge ``a->b`` from
+    ``a/1`` to ``b/0``, as long as its internal lane (at least ``min_connection_m``). Shortest paths
+    on this graph are the paths SUMO can drive, turns included, and its largest strongly connected
+    component holds the edges a vehicle can reach and leave again under SUMO's rules.
+
+    Returns
+    -------
+    tuple
+        The network (largest strongly connected component), and a map from SUMO internal lane id to
+        the connection edge it drives (for positions on junctions).
+    """
+    path = Path(path)
+    import sumolib
+
+    try:
+        net = sumolib.net.readNet(str(path), withInternal=True)
+    except Exception as exc:  # see read_sumo_network
+        detail = _first_line(str(exc)) or type(exc).__name__
+        raise InputError(f"network file {str(path)!r}: not a readable SUMO network ({detail})") from None
+    edges = [e for e in net.getEdges(withInternal=False) if e.allows(vclass)]
+    node_ids: list[str] = []
+    xy: list[tuple[float, float]] = []
+    index: dict[str, int] = {}
+
+    def node(key: str, coord: tuple[float, ...]) -> int:
+        if key not in index:
+            index[key] = len(node_ids)
+            node_ids.append(key)
+            xy.append((float(coord[0]), float(coord[1])))
+        return index[key]
+
+    rows: list[tuple[str, int, int, float, float]] = []
+    shapes: list[np.ndarray] = []
+    for e in edges:
+        eid = e.getID()
+        tail = node(f"{eid}/0", e.getFromNode().getCoord())
+        head = node(f"{eid}/1", e.getToNode().getCoord())
+        speed = float(e.getSpeed())
+        rows.append((eid, tail, head, float(e.getLength()), speed if speed > 0 else float("inf")))
+        shapes.append(np.asarray(e.getShape(), dtype=np.float64).reshape(-1, 2))
+    allowed = {e.getID() for e in edges}
+    via_of: dict[tuple[str, str], tuple[float, float, list[str]]] = {}
+    for a in edges:
+        for lane in a.getLanes():
+            if not lane.allows(vclass):
+                continue
+            for conn in lane.getOutgoing():
+                b = conn.getTo()
+                if b.getID() not in allowed or not conn.getToLane().allows(vclass):
+                    continue
+                via = conn.getViaLaneID() or ""
+                length, speed = min_connection_m, float(b.getSpeed())
+                if via:
+                    vl = net.getLane(via)
+                    length, speed = max(float(vl.getLength()), min_connection_m), float(vl.getSpeed())
+                key = (a.getID(), b.getID())
+                old = via_of.get(key)
+                if old is None or length < old[0]:
+                    via_of[key] = (length, speed, [via] + (old[2] if old else []))
+                elif via:
+                    old[2].append(via)
+    via_map: dict[str, str] = {}
+    for (a_id, b_id), (length, speed, vias) in sorted(via_of.items()):
+        cid = f"{a_id}->{b_id}"
+        a_head, b_tail = index[f"{a_id}/1"], index[f"{b_id}/0"]
+        rows.append((cid, a_head, b_tail, length, speed if speed > 0 else float("inf")))
+        shapes.append(np.array([xy[a_head], xy[b_tail]], dtype=np.float64))
+        for v in vias:
+            if v:
+                via_map[v] = cid
+    if not rows:
+        raise InputError(f"network file {str(path)!r}: no edge open to {vclass}")
+    try:
+        cnet = build_network(name, node_ids, np.array(xy, dtype=np.float64).reshape(-1, 2), rows,
+                             edge_shapes=shapes, geo=_geo_reference(net), min_scc_nodes=2)
+    except InputError as exc:
+        raise InputError(f"network file {str(path)!r}: {exc}") from None
+    kept = set(cnet.edge_ids)
+    return cnet, {v: c for v, c in via_map.items() if c in kept}
