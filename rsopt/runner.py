@@ -58,6 +58,8 @@ class RunOptions:
     speed_factor_sigma: float = 0.0
     check: bool = False
     engine: str = "builtin"
+    #: Settings of the engine by name (``--engine-option name=value``), for example the sumo engine's.
+    engine_options: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if self.vehicles is not None and self.vehicles < 1:

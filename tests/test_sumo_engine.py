@@ -1,0 +1,275 @@
+"""The sumo engine: SUMO's re-dispatch rules pinned, every method on a small SUMO scenario, the peers' parser."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rsopt.errors import InputError
+from rsopt.metrics import PASSENGER_COLUMNS, passenger_table, summarize
+from rsopt.model import Decision, Event, Fleet, Objective, Requests, RunSetup, StateView
+from rsopt.network import RoadNetwork, grid_network
+from rsopt.runner import RunOptions, run
+from rsopt.simulator import RunResult
+
+libsumo = pytest.importorskip("libsumo")
+sumo_engine = pytest.importorskip("rsopt.sumo_engine")
+
+DATA = Path(__file__).resolve().parent / "data" / "sumo"
+GRID = grid_network(4, 4, 150.0, name="grid-4")
+PEERS = ["sumo-greedy", "sumo-greedyClosest", "sumo-greedyShared", "sumo-routeExtension"]
+METHODS = ["nearest", "gh", "fh-milp", "rhc", "rhc-enum", *PEERS]
+
+
+@dataclass(frozen=True, eq=False)
+class SmallScenario:
+    """Three taxis on a 4x4 grid and six requests in the first four minutes (fixed, not seeded)."""
+
+    name: str = "sumo-small"
+    network: RoadNetwork = GRID
+    rate_per_min: float = 1.5
+    warmup_s: float = 0.0
+    deliveries: int | None = None
+    end_time_s: float | None = 1500.0
+
+    def make_fleet(self, seed: int, vehicles: int | None = None, capacity: int | None = None) -> Fleet:
+        net = self.network
+        starts = tuple(net.edge_point(net.edge_index(e), 75.0) for e in ("0to1", "10to11", "15to14")[: vehicles or 3])
+        return Fleet(np.full(len(starts), capacity or 2), np.full(len(starts), 10.0), starts)
+
+    def make_requests(self, seed: int, rate_per_min: float | None = None, until_s: float | None = None) -> Requests:
+        net = self.network
+        trips = [("1to2", 40.0, "14to13", 60.0), ("4to8", 30.0, "3to7", 100.0), ("9to5", 70.0, "2to1", 20.0),
+                 ("12to13", 90.0, "6to10", 50.0), ("7to6", 120.0, "8to9", 75.0), ("11to15", 75.0, "4to0", 60.0)]
+        times = np.array([5.0, 20.5, 60.0, 90.0, 150.0, 240.0])
+        o = tuple(net.edge_point(net.edge_index(a), x) for a, x, _, _ in trips)
+        d = tuple(net.edge_point(net.edge_index(b), y) for _, _, b, y in trips)
+        return Requests(times, o, d, source="hand-made")
+
+    def summary(self) -> dict[str, Any]:
+        return {"name": self.name}
+
+
+def check_invariants(result: RunResult) -> None:
+    """Event order, request <= pickup <= drop-off by one vehicle, capacity, and load conservation."""
+    ev = result.events
+    t = ev["time"].to_numpy()
+    assert np.all(np.diff(t) >= -1e-9), "event log out of time order"
+    cap = result.fleet.capacity
+    for j, g in ev[ev["vehicle"] >= 0].groupby("vehicle"):
+        load = 0
+        for r in g.itertuples():
+            if r.event == "pickup":
+                load += 1
+            elif r.event == "dropoff":
+                load -= 1
+            if r.event in ("pickup", "dropoff"):
+                assert r.load == load, f"vehicle {j}: logged load {r.load}, counted {load}"
+            assert 0 <= load <= cap[int(j)]
+        odo = g["odometer_m"].to_numpy(dtype=float)
+        assert np.all(np.diff(odo[np.isfinite(odo)]) >= -1e-6), f"vehicle {j}: odometer went back"
+    for _, g in ev[ev["passenger"] >= 0].groupby("passenger"):
+        kinds = list(g["event"])
+        assert kinds.count("request") == 1 and kinds.count("pickup") <= 1 and kinds.count("dropoff") <= 1
+        times = dict(zip(g["event"], g["time"], strict=True))
+        if "pickup" in times:
+            assert times["request"] <= times["pickup"] + 1e-9
+        if "dropoff" in times:
+            assert times["pickup"] <= times["dropoff"]
+            veh = dict(zip(g["event"], g["vehicle"], strict=True))
+            assert veh["pickup"] == veh["dropoff"]
+
+
+def run_small(method: str, **engine_options: Any) -> RunResult:
+    opts = RunOptions(engine="sumo", check=True, engine_options=tuple((k, str(v)) for k, v in engine_options.items()))
+    return run(SmallScenario(), method, seed=1, objective=Objective(), opts=opts)
+
+
+# ------------------------------------------------------------------------------------------ SUMO's rules
+@pytest.fixture(scope="module")
+def toy_inputs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Path]:
+    folder = tmp_path_factory.mktemp("sumo-pin")
+    sn = sumo_engine.sumo_network(GRID, None, folder, turns=False)
+    scen = SmallScenario()
+    fleet = scen.make_fleet(1, vehicles=2)
+    req = scen.make_requests(1).head(2)
+    routes = folder / "routes.rou.xml"
+    sumo_engine.write_routes(routes, sn, fleet, req, sumo_engine.SumoSettings())
+    return sn, routes
+
+
+def _start_toy(sn: Any, routes: Path, folder: Path) -> dict[str, str]:
+    cmd = sumo_engine.sumo_command(sn, routes, folder, sumo_engine.SumoSettings(), seed=1, end_s=600)
+    libsumo.start(cmd)
+    res: dict[str, str] = {}
+    while len(res) < 2:
+        libsumo.simulationStep()
+        res.update({r.persons[0]: r.id for r in libsumo.person.getTaxiReservations(1)})
+    return res
+
+
+def _stops(taxi: str) -> list[str]:
+    return [s.actType for s in libsumo.vehicle.getStops(taxi) if s.actType != "idling"]
+
+
+def test_sumo_redispatch_rules(toy_inputs: tuple[Any, Path], tmp_path: Path) -> None:
+    """Pins SUMO's taxi re-dispatch: new-only lists append, partial lists fail, full lists replace."""
+    sn, routes = toy_inputs
+    res = _start_toy(sn, routes, tmp_path)
+    try:
+        libsumo.vehicle.dispatchTaxi("t0", [res["p0"]])
+        libsumo.simulationStep()
+        libsumo.vehicle.dispatchTaxi("t0", [res["p1"], res["p1"]])  # no current customer named: appended
+        assert ["p0" in s for s in _stops("t0")] == [True, True, False, False]
+        with pytest.raises(libsumo.TraCIException, match="failed to mention p0"):
+            libsumo.vehicle.dispatchTaxi("t0", [res["p1"], res["p1"]])  # some named, p0 not: refused
+        libsumo.vehicle.dispatchTaxi("t0", [res["p1"], res["p1"], res["p0"], res["p0"]])  # all named: replaced
+        assert [s.split()[0] for s in _stops("t0")] == ["pickup", "dropOff", "pickup", "dropOff"]
+        assert "p1" in _stops("t0")[0]
+        libsumo.vehicle.dispatchTaxi("t1", [res["p0"]])  # a second taxi: both now plan p0
+        assert any("p0" in s for s in _stops("t1")) and any("p0" in s for s in _stops("t0"))
+    finally:
+        libsumo.close()
+
+
+def test_sumo_release_by_restaging(toy_inputs: tuple[Any, Path], tmp_path: Path) -> None:
+    """Giving a waiting person its ride again cancels its reservation and clears the taxi's stops for it."""
+    sn, routes = toy_inputs
+    res = _start_toy(sn, routes, tmp_path)
+    try:
+        libsumo.vehicle.dispatchTaxi("t0", [res["p0"], res["p0"], res["p1"], res["p1"]])
+        libsumo.simulationStep()
+        stage = libsumo.person.getStage("p0", 0)
+        libsumo.person.appendStage("p0", stage)
+        libsumo.person.removeStage("p0", 0)
+        fresh = {r.persons[0]: r.id for r in libsumo.person.getTaxiReservations(1)}
+        assert set(fresh) == {"p0"} and fresh["p0"] != res["p0"]
+        assert not any("p0" in s for s in _stops("t0")) and any("p1" in s for s in _stops("t0"))
+        libsumo.vehicle.dispatchTaxi("t1", [fresh["p0"]])
+        assert any("p0" in s for s in _stops("t1"))
+    finally:
+        libsumo.close()
+
+
+# ------------------------------------------------------------------------------------------ every method
+@pytest.fixture(scope="module")
+def builtin_columns() -> list[str]:
+    r = run(SmallScenario(), "nearest", seed=1, objective=Objective(), opts=RunOptions(check=True))
+    return list(passenger_table(r).columns)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_runs_under_sumo(method: str, builtin_columns: list[str]) -> None:
+    """Every request is served, the invariants hold, and the passengers table is the built-in one's."""
+    r = run_small(method)
+    check_invariants(r)
+    p = passenger_table(r)
+    assert list(p.columns) == builtin_columns == PASSENGER_COLUMNS
+    assert len(p) == 6 and (p["status"] == "delivered").all(), p[["passenger", "status"]]
+    assert (p["wait_s"] >= 0).all() and (p["travel_s"] > 0).all()
+    s = summarize(r, p)
+    assert s["measured"] == 6 and s["end_reason"] == "no more events"
+    assert r.engine == "sumo"
+    if method not in PEERS:
+        assert any(n.startswith("prediction error, pickups") for n in r.notes)
+
+
+def test_peers_refuse_the_builtin_engine() -> None:
+    """A SUMO dispatcher under the built-in engine is a one-line InputError naming --engine sumo."""
+    with pytest.raises(InputError, match="needs --engine sumo"):
+        run(SmallScenario(), "sumo-greedy", seed=1, objective=Objective())
+
+
+def test_junction_level_network_option() -> None:
+    """``turns=false`` plans on the instance's own junction-level graph and still serves everyone."""
+    r = run_small("gh", turns="false")
+    assert r.network is GRID
+    assert (passenger_table(r)["status"] == "delivered").all()
+    assert any("junction-level" in n for n in r.notes)
+
+
+# ------------------------------------------------------------------------------------------ robustness
+class Exploding:
+    """Fails at its third decision, like a buggy controller."""
+
+    name = "exploding"
+    node_arrival_epochs = False
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def start(self, setup: RunSetup) -> None:
+        pass
+
+    def decide(self, state: StateView, events: Sequence[Event]) -> Decision | None:
+        self.calls += 1
+        if self.calls == 3:
+            raise RuntimeError("controller bug")
+        return None
+
+
+def test_failed_run_closes_sumo_and_the_next_run_works() -> None:
+    """A policy error propagates, libsumo is closed in a finally, and a new run in the process works."""
+    scen = SmallScenario()
+    opts = RunOptions(engine="sumo")
+    stop = sumo_engine.StopRule(end_time=600.0)
+    with pytest.raises(RuntimeError, match="controller bug"):
+        sumo_engine.sumo_engine(scen, scen.make_fleet(1), scen.make_requests(1), Exploding(), Objective(),
+                                stop=stop, seed=1, opts=opts, monitor=None)
+    r = run_small("nearest")
+    assert (passenger_table(r)["status"] == "delivered").all()
+
+
+def test_step_limit_ends_a_run() -> None:
+    """``max_steps`` ends a run that would go on, and says so."""
+    r = run_small("nearest", max_steps=30)
+    assert r.end_reason == "step limit reached" and r.end_time <= 31
+    assert any("step limit" in n for n in r.notes)
+
+
+def test_bad_settings_are_one_line_errors() -> None:
+    """Unknown engine options and impossible values are InputErrors."""
+    with pytest.raises(InputError, match="unknown parameter"):
+        run_small("nearest", stepp_s=1)
+    with pytest.raises(InputError, match="step_s"):
+        run_small("nearest", step_s=0)
+
+
+# ------------------------------------------------------------------------------------------ the peers' parser
+def test_parse_tripinfo_hand_made() -> None:
+    """Persons' request, pickup, drop-off and vehicle come from personinfo/ride; -1 is missing."""
+    table, lengths = sumo_engine.parse_tripinfo(DATA / "tripinfo_small.xml")
+    t = table.set_index("person")
+    assert list(t.index) == ["p0", "p1", "p2", "p3", "p4", "p5"]
+    assert t.loc["p0", "vehicle"] == "t0" and t.loc["p0", "pickup_s"] == 50 and t.loc["p0", "dropoff_s"] == 160
+    assert t.loc["p2", "depart_s"] == 30 and t.loc["p2", "wait_s"] == 50
+    assert t.loc["p3", "pickup_s"] == 100 and math.isnan(t.loc["p3", "dropoff_s"])
+    assert t.loc["p4", "vehicle"] == "" and math.isnan(t.loc["p4", "pickup_s"])
+    assert t.loc["p5", "vehicle"] == "t1" and t.loc["p5", "pickup_s"] == 180  # the cancelled ride is skipped
+    assert lengths == {"t0": 1500.0, "t1": 1800.5}
+
+
+def test_peer_events_from_hand_made_tripinfo() -> None:
+    """The parsed file becomes an event log the metrics read: loads, statuses, waits."""
+    table, _ = sumo_engine.parse_tripinfo(DATA / "tripinfo_small.xml")
+    net = GRID
+    pts = tuple(net.edge_point(0, 10.0 + k) for k in range(6))
+    req = Requests(np.array([10.0, 20.0, 30.0, 40.0, 150.0, 155.0]), pts, pts)
+    fleet = Fleet(np.array([2, 2]), np.array([10.0, 10.0]), (pts[0], pts[1]))
+    ev = sumo_engine.peer_events(table, req, fleet, [1.0, 1.0], {}, [1500.0, 1800.5], 300.0)
+    assert list(ev.columns) == list(sumo_engine.EVENT_COLUMNS)
+    shared = ev[(ev["vehicle"] == 0) & ev["event"].isin(["pickup", "dropoff"])]
+    assert list(shared["load"]) == [1, 2, 1, 0]
+    res = RunResult(events=ev, decisions=pd.DataFrame(), requests=req, fleet=fleet, network=net,
+                    objective=Objective(), stop=sumo_engine.StopRule(end_time=300.0), policy="peer", seed=0,
+                    end_reason="end", end_time=300.0, measured=(0, 1, 2, 5))
+    p = passenger_table(res).set_index("passenger")
+    assert list(p["status"]) == ["delivered", "delivered", "delivered", "onboard", "waiting", "delivered"]
+    assert p.loc[0, "wait_s"] == 40.0 and p.loc[0, "travel_s"] == 110.0 and p.loc[5, "wait_s"] == 25.0
