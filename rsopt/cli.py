@@ -66,7 +66,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     opts = RunOptions(
         vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
         deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
-        check=args.check, engine=args.engine,
+        check=args.check, engine=args.engine, engine_options=_engine_options(args),
     )
     variant = parse_variant(args.method)
     load_engine(opts.engine)
@@ -91,6 +91,23 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"note: {note}")
     print(f"wrote {Path(args.out) / 'passengers.csv'}, decisions.csv, summary.json")
     return 130 if result.end_reason == "interrupted" else 0
+
+
+def _engine_options(args: argparse.Namespace) -> tuple[tuple[str, str], ...]:
+    """``--engine-option NAME=VALUE`` pairs, with ``--sumo-gui`` and ``--sumo-fcd`` as two of them."""
+    out = []
+    for item in args.engine_option:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise InputError(f"--engine-option {item!r} is not NAME=VALUE")
+        out.append((name.strip(), value.strip()))
+    if args.sumo_gui:
+        out.append(("gui", "true"))
+    if args.sumo_fcd:
+        out.append(("fcd", args.sumo_fcd))
+    if (args.sumo_gui or args.sumo_fcd) and args.engine != "sumo":
+        raise InputError("--sumo-gui and --sumo-fcd need --engine sumo")
+    return tuple(out)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -121,6 +138,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per-edge speed factor N(1, sigma) clipped to [0.8, 1.2] (default 0: free flow)")
     p.add_argument("--check", action="store_true", help="assert the simulation invariants at every event")
     p.add_argument("--events", action="store_true", help="also write the full event log events.csv")
+    # Engine settings (docs/sumo.md): passed to the engine as RunOptions.engine_options.
+    p.add_argument("--engine-option", action="append", default=[], metavar="NAME=VALUE",
+                   help="an engine setting, repeatable (sumo: step_s, pickup_dwell_s, dropoff_dwell_s, turns, "
+                        "max_steps, keep_dir)")
+    p.add_argument("--sumo-gui", action="store_true", help="watch the run in sumo-gui (with --engine sumo)")
+    p.add_argument("--sumo-fcd", metavar="FILE", help="write SUMO's FCD trajectories to FILE for replay")
     p.set_defaults(func=cmd_run)
 
     for ep in sorted(entry_points(group="rsopt.commands"), key=lambda e: e.name):

@@ -946,6 +946,10 @@ def sumo_engine(
         moved_ends = remap.moved - moved_fleet
         routes = folder / "routes.rou.xml"
         write_routes(routes, sn, fleet2, requests2, settings)
+        if settings.fcd:  # a replay needs the network the trajectories ran on
+            fcd = Path(settings.fcd)
+            fcd.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(sn.net_file, fcd.with_name(fcd.name.split(".")[0] + ".net.xml"))
         limit = stop.end_time if stop.end_time is not None else stop.time_limit
         sim = _sumo_module(settings.gui)
         if algorithm is not None:

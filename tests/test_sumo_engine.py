@@ -273,3 +273,23 @@ def test_peer_events_from_hand_made_tripinfo() -> None:
     p = passenger_table(res).set_index("passenger")
     assert list(p["status"]) == ["delivered", "delivered", "delivered", "onboard", "waiting", "delivered"]
     assert p.loc[0, "wait_s"] == 40.0 and p.loc[0, "travel_s"] == 110.0 and p.loc[5, "wait_s"] == 25.0
+
+
+def test_cli_run_with_fcd(tmp_path: Path) -> None:
+    """``rsopt run --engine sumo --sumo-fcd`` writes the run files, the trajectories and their network."""
+    from rsopt.cli import main
+
+    out, fcd = tmp_path / "run", tmp_path / "traj" / "fcd.xml"
+    code = main(["run", "--instance", "grid-11", "--method", "nearest", "--engine", "sumo", "--vehicles", "2",
+                 "--end-time", "300", "--warmup", "0", "--out", str(out), "--sumo-fcd", str(fcd)])
+    assert code == 0
+    assert (out / "passengers.csv").is_file() and (tmp_path / "traj" / "fcd.net.xml").is_file()
+    assert "<timestep" in fcd.read_text()[:5000]
+
+
+def test_cli_sumo_options_need_the_sumo_engine(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--sumo-gui`` without ``--engine sumo`` is a one-line error."""
+    from rsopt.cli import main
+
+    code = main(["run", "--instance", "grid-11", "--method", "nearest", "--sumo-gui", "--out", str(tmp_path)])
+    assert code == 2 and "need --engine sumo" in capsys.readouterr().err
