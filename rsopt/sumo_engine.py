@@ -74,6 +74,9 @@ from rsopt.simulator import EVENT_COLUMNS, EVENT_NAMES, Monitor, RunResult, Stop
 if TYPE_CHECKING:
     from rsopt.runner import InstanceLike, RunOptions
 
+#: Consecutive steps a dispatch whose stops SUMO could not all place is tried again.
+MAX_RETRIES = 60
+
 #: Edge speed written for generated networks whose edges have no speed limit (50 km/h).
 DEFAULT_SPEED_MPS = 13.89
 
@@ -230,8 +233,8 @@ class _PointMap:
             return p
         if p.edge >= 0:
             k = self.edge_of.get(base.edge_ids[p.edge])
-            if k is not None:
-                return net.edge_point(k, p.offset)
+            if k is not None:  # netconvert's cut may change lengths a little: keep the relative offset
+                return net.edge_point(k, p.offset * float(net.edge_length[k]) / float(base.edge_length[p.edge]))
         else:
             for e in range(base.n_edges):
                 if int(base.edge_to[e]) == p.node and f"{base.edge_ids[e]}/1" in self.node_of:
@@ -409,6 +412,11 @@ class _Run:
         self.errors: dict[StopKind, list[tuple[float, float, float]]] = {StopKind.PICK: [], StopKind.DROP: []}
         self.teleports = 0
         self.dispatch_failures = 0
+        self.park_failures = 0
+        self.n_dispatch = self.n_release = self.n_park = 0
+        self.unplaced = 0
+        self.retry: dict[int, int] = {}  # taxi -> consecutive dispatches that left a stop unplaced
+        self.vanished: list[tuple[float, int]] = []
         self.failure_notes: list[str] = []
         self.edge_index = {eid: e for e, eid in enumerate(self.net.edge_ids)}
 
@@ -445,6 +453,10 @@ class _Run:
         for j in range(len(self.fleet)):
             tid = f"t{j}"
             if tid not in vehicles_present:
+                if self.active[j]:  # SUMO removed it (an error of its own): out of service from now on
+                    self.active[j] = False
+                    self.plan[j] = []
+                    self.vanished.append((t, j))
                 continue
             self.pos[j] = self._position(j)
             self.odo[j] = float(sim.vehicle.getDistance(tid))
@@ -650,8 +662,53 @@ class _Run:
                 self.res_id[int(r.persons[0][1:])] = r.id
         for j in sorted(set(changed) | released):
             self._dispatch(t, j, wanted[j])
+            if not wanted[j] and j in released:
+                self._park(j)
+
+    def _next_edges(self, e: int) -> list[str]:
+        """Normal edges a vehicle at the end of edge ``e`` can drive onto, longest first."""
+        net, out = self.net, []
+        for c in net.out_edges(int(net.edge_to[e])):
+            if self.sn.turns:
+                out += list(net.out_edges(int(net.edge_to[c])))
+            else:
+                out.append(c)
+        return [net.edge_ids[k] for k in sorted(set(out), key=lambda k: (-float(net.edge_length[k]), k))]
+
+    def _park(self, j: int) -> None:
+        """Stop a taxi that lost its last customer on a normal edge ahead, where it can brake (A33).
+
+        Left to itself, SUMO's idle algorithm may put the stop on a junction's internal lane, after
+        which the next dispatch of that taxi fails and SUMO removes it from the simulation.
+        """
+        v, tid = self.sim.vehicle, f"t{j}"
+        road, pos, speed = v.getRoadID(tid), float(v.getLanePosition(tid)), float(v.getSpeed(tid))
+        ahead = pos + speed * speed / (2 * max(float(v.getDecel(tid)), 0.1)) + 2.0
+        if road in self.edge_index and "->" not in road and ahead < float(self.net.edge_length[self.edge_index[road]]):
+            places = [(road, ahead, int(v.getLaneIndex(tid)))]
+        else:
+            route, k = v.getRoute(tid), int(v.getRouteIndex(tid))
+            nxt = [e for e in route[k + 1:] if e in self.edge_index and "->" not in e][:1]
+            if not nxt and self.last_edge[j] >= 0:  # the route ends here: extend it by one edge
+                nxt = self._next_edges(self.last_edge[j])[:1]
+                if nxt:
+                    try:
+                        v.changeTarget(tid, nxt[0])
+                    except Exception:
+                        nxt = []
+            if not nxt:
+                return
+            places = [(nxt[0], min(5.0, float(self.net.edge_length[self.edge_index[nxt[0]]])), 0)]
+        for edge, at, lane in places:
+            try:
+                v.setStop(tid, edge, pos=at, laneIndex=lane, duration=1e9, flags=1)
+                self.n_park += 1
+                return
+            except Exception:  # no room to stop there: SUMO's idle algorithm takes over
+                self.park_failures += 1
 
     def _release(self, i: int) -> None:
+        self.n_release += 1
         pid = f"p{i}"
         stage = self.sim.person.getStage(pid, 0)
         self.sim.person.appendStage(pid, stage)
@@ -664,6 +721,7 @@ class _Run:
         if not lst:
             return  # nothing assigned and no one on board: SUMO's idle algorithm stops the taxi
         ids = [self.res_id[i] for i, _ in lst]
+        self.n_dispatch += 1
         try:
             self.sim.vehicle.dispatchTaxi(f"t{j}", ids)
         except Exception as exc:  # libsumo.TraCIException: an unreachable stop or a refused re-dispatch
@@ -672,6 +730,16 @@ class _Run:
                 self.failure_notes.append(f"t={t:g} s: dispatch of taxi {j} failed ({str(exc)[:160]})")
             return
         self.customers[j] = {i for i, _ in lst}
+        acts = " ".join(st.actType for st in self.sim.vehicle.getStops(f"t{j}"))
+        missing = [i for i, kind in lst
+                   if f"{'pickup' if kind is StopKind.PICK else 'dropOff'} ['p{i}'] ({self.res_id[i]})" not in acts
+                   and f"({self.res_id[i]})" not in acts]
+        if missing:  # SUMO could not place a stop (too close ahead to brake for): dispatch again next step
+            self.unplaced += 1
+            self.retry[j] = self.retry.get(j, 0) + 1
+            self.sent[j] = []
+        else:
+            self.retry.pop(j, None)
         # Predicted stop times: free flow at nominal speed along the planning network, stop after stop.
         here, clock, speed = self.pos[j], t, float(self.fleet.speed[j])
         for i, kind in lst:
@@ -710,6 +778,8 @@ class _Run:
                         break
                     if batch:
                         self._decide(t, batch)
+                    for j in [k for k, n in self.retry.items() if n <= MAX_RETRIES and self.active[k]]:
+                        self._dispatch(t, j, self._sumo_list(j))
                     if self.monitor is not None:
                         self.monitor(t, len(self.measured))
                     if t >= last_request and bool((self.state == -3).all()):
@@ -756,9 +826,20 @@ class _Run:
     def _robustness_notes(self) -> list[str]:
         out = [f"sumo: step {self.settings.step_s:g} s, pickup dwell {self.settings.pickup_dwell_s:g} s, "
                f"drop-off dwell {self.settings.dropoff_dwell_s:g} s, "
-               f"{'connection-aware' if self.sn.turns else 'junction-level'} network"]
+               f"{'connection-aware' if self.sn.turns else 'junction-level'} network; {self.n_dispatch} dispatches, "
+               f"{self.n_release} pickups released from a taxi, {self.n_park} idle stops placed"]
         if self.teleports:
             out.append(f"sumo: {self.teleports} teleports (vehicles jumped ahead after being stuck)")
+        if self.vanished:
+            out.append(f"sumo: {len(self.vanished)} taxis were removed by SUMO during the run (first: taxi "
+                       f"{self.vanished[0][1]} at t={self.vanished[0][0]:g} s); their riders stay on board")
+        if self.unplaced:
+            given_up = sum(1 for n in self.retry.values() if n > MAX_RETRIES)
+            out.append(f"sumo: {self.unplaced} dispatches left a stop SUMO could not place (too close ahead to "
+                       f"brake, or unreachable); each was dispatched again the next step"
+                       + (f"; {given_up} taxis gave up after {MAX_RETRIES} tries" if given_up else ""))
+        if self.park_failures:
+            out.append(f"sumo: {self.park_failures} idle stops could not be placed; SUMO's idle algorithm placed them")
         if self.dispatch_failures:
             out.append(f"sumo: {self.dispatch_failures} dispatches failed; first: " + "; ".join(self.failure_notes))
         due = self.requests.time <= self.now - 2 * self.settings.step_s

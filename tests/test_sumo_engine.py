@@ -293,3 +293,53 @@ def test_cli_sumo_options_need_the_sumo_engine(tmp_path: Path, capsys: pytest.Ca
 
     code = main(["run", "--instance", "grid-11", "--method", "nearest", "--sumo-gui", "--out", str(tmp_path)])
     assert code == 2 and "need --engine sumo" in capsys.readouterr().err
+
+
+class Switcher:
+    """Moves every waiting passenger's pickup to another taxi, or to none, for its first 12 decisions,
+    then dispatches like ``nearest``: exercises releasing pickups from taxis under way."""
+
+    name = "switcher"
+    node_arrival_epochs = True
+
+    def __init__(self) -> None:
+        from baselines.nearest import NearestPolicy
+
+        self.calls = 0
+        self.nearest = NearestPolicy()
+
+    def start(self, setup: RunSetup) -> None:
+        self.nearest.start(setup)
+
+    def decide(self, state: StateView, events: Sequence[Event]) -> Decision | None:
+        self.calls += 1
+        if self.calls > 12:
+            clear = {j: v.plan for j, v in state.vehicles.items()}
+            if self.calls == 13:  # hand over with clean plans: drops for riders, no picks
+                from rsopt.model import Stop
+
+                clear = {j: tuple(Stop.drop(i) for i in v.onboard) for j, v in state.vehicles.items()}
+                return Decision(clear, kind="handover")
+            return self.nearest.decide(state, events)
+        from rsopt.model import Stop
+
+        ids = sorted(state.vehicles)
+        plans: dict[int, tuple[Stop, ...]] = {j: tuple(Stop.drop(i) for i in state.vehicles[j].onboard) for j in ids}
+        for k, i in enumerate(state.waiting):
+            j = ids[(k + self.calls) % (len(ids) + 1)] if (k + self.calls) % (len(ids) + 1) < len(ids) else None
+            if j is not None and len(plans[j]) + state.vehicles[j].load < state.vehicles[j].capacity:
+                plans[j] = (Stop.pick(i), *plans[j])
+        return Decision(plans, kind="switch")
+
+
+def test_pickups_switched_between_taxis_are_released() -> None:
+    """Pickups taken from a taxi under way (to another taxi or to none) are released; all are served."""
+    scen = SmallScenario()
+    r = sumo_engine.sumo_engine(scen, scen.make_fleet(1), scen.make_requests(1), Switcher(), Objective(),
+                                stop=sumo_engine.StopRule(end_time=1500.0), seed=1,
+                                opts=RunOptions(engine="sumo", check=True), monitor=None)
+    check_invariants(r)
+    assert (passenger_table(r)["status"] == "delivered").all()
+    note = next(n for n in r.notes if "pickups released" in n)
+    assert int(note.split(" pickups released")[0].rsplit(", ", 1)[1]) > 0
+    assert not any("removed by SUMO" in n for n in r.notes)
