@@ -35,13 +35,16 @@ built-in engine's format, so the run files and the metrics come from the same co
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import time as _time
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import MappingProxyType, ModuleType
@@ -334,6 +337,34 @@ def _start(sim: ModuleType, cmd: list[str], folder: Path, gui: bool) -> None:
         lines = [ln for ln in log.read_text().splitlines() if ln.strip()] if log.is_file() else []
         detail = lines[0] if lines else (str(exc).splitlines() or [type(exc).__name__])[0]
         raise InputError(f"sumo engine: SUMO did not start ({detail[:200]})") from None
+
+
+@contextlib.contextmanager
+def captured_stderr(path: Path) -> Iterator[None]:
+    """Send what SUMO's C++ side writes to stderr (warnings, per-vehicle errors) to ``path``.
+
+    libsumo prints into the process's file descriptor 2; the run counts those lines instead, so a run
+    ends with its own one-line notes rather than pages of SUMO messages.
+    """
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(path, "ab") as fh:
+            os.dup2(fh.fileno(), 2)
+            try:
+                yield
+            finally:
+                os.dup2(saved, 2)
+    finally:
+        os.close(saved)
+
+
+def sumo_messages(path: Path) -> tuple[int, str]:
+    """The number of ``Error:`` lines SUMO wrote to ``path``, and the first of them."""
+    if not path.is_file():
+        return 0, ""
+    errors = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.startswith("Error:")]
+    return len(errors), errors[0][:200] if errors else ""
 
 
 def _close(sim: ModuleType) -> None:
@@ -732,10 +763,22 @@ class _Run:
         self.customers[j] = {i for i, _ in lst}
         acts = " ".join(st.actType for st in self.sim.vehicle.getStops(f"t{j}"))
         missing = [i for i, kind in lst
-                   if f"{'pickup' if kind is StopKind.PICK else 'dropOff'} ['p{i}'] ({self.res_id[i]})" not in acts
-                   and f"({self.res_id[i]})" not in acts]
+                   if f"{'pickup' if kind is StopKind.PICK else 'dropOff'} p{i} ({self.res_id[i]})" not in acts]
         if missing:  # SUMO could not place a stop (too close ahead to brake for): dispatch again next step
             self.unplaced += 1
+            road = self.sim.vehicle.getRoadID(f"t{j}")
+            req = self.requests
+            places = {self.sn.sumo_place(req.origin[i] if k is StopKind.PICK else req.destination[i])[0]
+                      for i, k in lst if i in missing}
+            if road in places and road in self.edge_index:
+                # A stop behind the taxi on its own edge: SUMO assigns it to this pass and fails. Drive on
+                # to the next edge first; the next step's dispatch routes round to it.
+                nxt = self._next_edges(self.edge_index[road])
+                if nxt:
+                    try:
+                        self.sim.vehicle.changeTarget(f"t{j}", nxt[0])
+                    except Exception:
+                        pass
             self.retry[j] = self.retry.get(j, 0) + 1
             self.sent[j] = []
         else:
@@ -836,7 +879,7 @@ class _Run:
         if self.unplaced:
             given_up = sum(1 for n in self.retry.values() if n > MAX_RETRIES)
             out.append(f"sumo: {self.unplaced} dispatches left a stop SUMO could not place (too close ahead to "
-                       f"brake, or unreachable); each was dispatched again the next step"
+                       f"brake, or behind the taxi on the same edge); each was dispatched again the next step"
                        + (f"; {given_up} taxis gave up after {MAX_RETRIES} tries" if given_up else ""))
         if self.park_failures:
             out.append(f"sumo: {self.park_failures} idle stops could not be placed; SUMO's idle algorithm placed them")
@@ -996,6 +1039,47 @@ def peer_events(
     return events.sort_values(["time", "_k"], kind="mergesort").drop(columns="_k").reset_index(drop=True)
 
 
+# ------------------------------------------------------------------------------------ solo rides
+def solo_ride_times(
+    network: RoadNetwork, source: Path | None, requests: Requests, speed_mps: float, *, turns: bool = True,
+    seed: int = 0, step_s: float = 1.0,
+) -> np.ndarray:
+    """Each request driven alone in SUMO: the ride time of a car from origin to destination (s).
+
+    One SUMO run with one car per request, departing at the request time from rest at the origin and
+    arriving at the destination, on the network the ``sumo`` engine uses, at the fleet's speed. The cars
+    share the roads (and the traffic lights) but, at taxi demand rates, barely meet. ``NaN`` where a car
+    did not arrive.
+    """
+    from instances.sumo_net import sumo_env, sumo_home
+
+    with tempfile.TemporaryDirectory(prefix="rsopt-solo-") as tmp:
+        folder = Path(tmp)
+        sn = sumo_network(network, source, folder, turns=turns)
+        remap = _PointMap(network, sn)
+        root = ET.Element("routes")
+        ET.SubElement(root, "vType", id="solo", vClass="passenger", maxSpeed=f"{speed_mps:.6g}", speedFactor="1",
+                      speedDev="0")
+        for i in range(len(requests)):
+            o_edge, o_pos = sn.sumo_place(remap(requests.origin[i]))
+            d_edge, d_pos = sn.sumo_place(remap(requests.destination[i]))
+            el = ET.SubElement(root, "trip", id=f"s{i}", type="solo", depart=f"{float(requests.time[i]):.6f}",
+                               departPos=f"{o_pos:.3f}", arrivalPos=f"{d_pos:.3f}", departSpeed="0", to=d_edge)
+            el.set("from", o_edge)
+        ET.ElementTree(root).write(folder / "solo.rou.xml", encoding="unicode")
+        cmd = [str(sumo_home() / "bin" / "sumo"), "-n", str(sn.net_file), "-r", str(folder / "solo.rou.xml"),
+               "--step-length", f"{step_s:g}", "--seed", str(int(seed)), "--no-step-log", "true",
+               "--no-warnings", "true", "--ignore-route-errors", "true",
+               "--tripinfo-output", str(folder / "solo.xml")]
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=sumo_env(), check=False)
+        if proc.returncode != 0:
+            raise InputError(f"sumo engine: solo rides failed ({(proc.stderr.strip().splitlines() or ['?'])[0][:200]})")
+        out = np.full(len(requests), np.nan)
+        for t in ET.parse(folder / "solo.xml").getroot().iter("tripinfo"):
+            out[int(t.get("id", "s-1")[1:])] = float(t.get("duration", "nan"))
+        return out
+
+
 # ------------------------------------------------------------------------------------ the engine
 def sumo_engine(
     instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
@@ -1037,13 +1121,19 @@ def sumo_engine(
             cmd = sumo_command(sn, routes, folder, settings, seed=seed, end_s=limit + 10, algorithm=algorithm,
                                dispatch_period_s=policy.dispatch_period_s,  # type: ignore[attr-defined]
                                params=getattr(policy, "sumo_params", ""))
-            result = run_peer(sim, sn, fleet2, requests2, policy, objective, stop, seed, settings, monitor, cmd,
-                              folder)
+            with captured_stderr(folder / "sumo-stderr.log"):
+                result = run_peer(sim, sn, fleet2, requests2, policy, objective, stop, seed, settings, monitor,
+                                  cmd, folder)
         else:
             cmd = sumo_command(sn, routes, folder, settings, seed=seed, end_s=limit + 10)
-            result = _Run(sim, sn, fleet2, requests2, policy, objective, stop, seed, settings, monitor,
-                          opts.check).run(cmd, folder)
+            with captured_stderr(folder / "sumo-stderr.log"):
+                result = _Run(sim, sn, fleet2, requests2, policy, objective, stop, seed, settings, monitor,
+                              opts.check).run(cmd, folder)
         extra = []
+        n_err, first = sumo_messages(folder / "sumo-stderr.log")
+        if n_err:
+            extra.append(f"sumo: {n_err} error messages from SUMO (all in sumo-stderr.log with --engine-option "
+                         f"keep_dir=DIR); first: {first}")
         if moved_fleet or moved_ends:
             extra.append(f"sumo: {moved_fleet} taxi starts and {moved_ends} request ends lay on edges SUMO "
                          "cannot reach and leave under its turn rules; moved to the nearest edge it can")
