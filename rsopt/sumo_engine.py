@@ -367,6 +367,15 @@ def sumo_messages(path: Path) -> tuple[int, str]:
     return len(errors), errors[0][:200] if errors else ""
 
 
+def _in_simulation(sim: ModuleType, present: set[str]) -> set[str]:
+    """Vehicles departed and not arrived, after this step.
+
+    Not ``vehicle.getIDList()``: a taxi at a parking stop (SUMO's taxi stops park off the lane by
+    default) is missing from that list while it waits to re-enter traffic.
+    """
+    return (present | set(sim.simulation.getDepartedIDList())) - set(sim.simulation.getArrivedIDList())
+
+
 def _close(sim: ModuleType) -> None:
     try:
         sim.close()
@@ -486,7 +495,8 @@ class _Run:
             if tid not in vehicles_present:
                 if self.active[j]:  # SUMO removed it (an error of its own): out of service from now on
                     self.active[j] = False
-                    self.plan[j] = []
+                    self.plan[j], self.sent[j], self.customers[j] = [], [], set()
+                    self.retry.pop(j, None)
                     self.vanished.append((t, j))
                 continue
             self.pos[j] = self._position(j)
@@ -496,7 +506,7 @@ class _Run:
                 batch.append(Event(t, EventKind.JOIN, j))
                 self._row(t, EVENT_NAMES[EventKind.JOIN], j, -1, None)
             road = sim.vehicle.getRoadID(tid)
-            if road != self.last_road[j]:
+            if road and road != self.last_road[j]:  # "" while parked off the lane at a stop
                 prev = self.edge_index.get(self.last_road[j])
                 if prev is not None and self.policy.node_arrival_epochs:
                     node = self.sn.head_node(prev)
@@ -682,7 +692,7 @@ class _Run:
         holder = {i: j for j, lst in wanted.items() for i, kind in lst if kind is StopKind.PICK}
         # Release pickups SUMO holds for a taxi that no longer plans them (see the module docstring).
         released: set[int] = set()
-        for j in range(len(self.fleet)):
+        for j in wanted:
             for i in sorted(self.customers[j]):
                 if self.state[i] == -1 and holder.get(i) != j:
                     self._release(i)
@@ -804,6 +814,7 @@ class _Run:
         end_reason = "step limit reached"
         last_request = float(self.requests.time[-1]) if len(self.requests) else 0.0
         _start(sim, cmd, folder, self.settings.gui)
+        present: set[str] = set()
         try:
             try:
                 for _ in range(max_steps):
@@ -814,7 +825,8 @@ class _Run:
                         break
                     self.now = t
                     self.teleports += int(sim.simulation.getStartingTeleportNumber())
-                    batch = self._observe(t, set(sim.vehicle.getIDList()))
+                    present = _in_simulation(sim, present)
+                    batch = self._observe(t, present)
                     if self.stop.deliveries is not None and len(self.measured) >= self.stop.deliveries:
                         del self.measured[self.stop.deliveries:]
                         end_reason = f"{self.stop.deliveries} measured deliveries"
@@ -933,6 +945,7 @@ def run_peer(
     end_reason = "step limit reached"
     notes: list[str] = []
     _start(sim, cmd, folder, settings.gui)
+    present: set[str] = set()
     try:
         try:
             for _ in range(max_steps):
@@ -943,7 +956,7 @@ def run_peer(
                     break
                 now = t
                 teleports += int(sim.simulation.getStartingTeleportNumber())
-                present = set(sim.vehicle.getIDList())
+                present = _in_simulation(sim, present)
                 for j in range(n):
                     tid = f"t{j}"
                     if tid not in present:
