@@ -38,6 +38,7 @@ class SmallScenario:
     warmup_s: float = 0.0
     deliveries: int | None = None
     end_time_s: float | None = 1500.0
+    sumo_net: Path | None = None
 
     def make_fleet(self, seed: int, vehicles: int | None = None, capacity: int | None = None) -> Fleet:
         net = self.network
@@ -343,3 +344,13 @@ def test_pickups_switched_between_taxis_are_released() -> None:
     note = next(n for n in r.notes if "pickups released" in n)
     assert int(note.split(" pickups released")[0].rsplit(", ", 1)[1]) > 0
     assert not any("removed by SUMO" in n for n in r.notes)
+
+
+def test_corrupt_sumo_network_is_a_one_line_error(tmp_path: Path) -> None:
+    """A SUMO network file netconvert cannot read ends the run with an InputError naming netconvert."""
+    bad = tmp_path / "bad.net.xml"
+    bad.write_text("<net><edge id=")
+    scen = SmallScenario(sumo_net=bad)
+    with pytest.raises(InputError, match="netconvert failed"):
+        run(scen, "nearest", seed=1, objective=Objective(), opts=RunOptions(engine="sumo"))
+    assert (passenger_table(run_small("nearest"))["status"] == "delivered").all()
