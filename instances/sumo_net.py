@@ -318,3 +318,11 @@ def connection_network(
         raise InputError(f"network file {str(path)!r}: {exc}") from None
     kept = set(cnet.edge_ids)
     return cnet, {v: c for v, c in via_map.items() if c in kept}
+
+
+def edge_lengths(path: str | Path) -> dict[str, float]:
+    """Every normal edge's length in a SUMO network file, by edge id."""
+    import sumolib
+
+    net = sumolib.net.readNet(str(path), withInternal=False)
+    return {e.getID(): float(e.getLength()) for e in net.getEdges(withInternal=False)}

@@ -45,7 +45,7 @@ import tempfile
 import time as _time
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType, ModuleType
 from typing import TYPE_CHECKING, Any
@@ -140,19 +140,22 @@ class SumoNetwork:
     network: RoadNetwork
     turns: bool
     via: Mapping[str, str]  # internal lane id -> connection edge id (turns only)
+    #: SUMO's length over the planning network's, per edge index, where they differ (junction-level
+    #: plans on a cut file: netconvert's cut recomputes junction shapes).
+    scale: Mapping[int, float] = field(default_factory=dict)
 
     def sumo_place(self, p: Point) -> tuple[str, float]:
         """The SUMO edge and position of a point (a junction: the end of an edge into it)."""
         net = self.network
         if p.edge >= 0:
-            return net.edge_ids[p.edge], float(p.offset)
+            return net.edge_ids[p.edge], float(p.offset) * self.scale.get(p.edge, 1.0)
         if self.turns:
             nid = net.node_ids[p.node]
             edge_id, side = nid.rsplit("/", 1)
             return edge_id, float(net.edge_length[net.edge_index(edge_id)]) if side == "1" else 0.0
         incoming = [e for e in range(net.n_edges) if int(net.edge_to[e]) == p.node]
         e = max(incoming, key=lambda k: (float(net.edge_length[k]), -k))
-        return net.edge_ids[e], float(net.edge_length[e])
+        return net.edge_ids[e], float(net.edge_length[e]) * self.scale.get(e, 1.0)
 
     def head_node(self, edge: int) -> int:
         return int(self.network.edge_to[edge])
@@ -207,7 +210,12 @@ def sumo_network(base: RoadNetwork, source: Path | None, folder: Path, *, turns:
     """Write SUMO's network for ``base`` and build the network the policy plans on."""
     net_file = write_network(base, source, folder)
     if not turns:
-        return SumoNetwork(net_file, base, False, {})
+        from instances.sumo_net import edge_lengths
+
+        lengths = edge_lengths(net_file)
+        scale = {e: lengths[eid] / float(base.edge_length[e]) for e, eid in enumerate(base.edge_ids)
+                 if eid in lengths and abs(lengths[eid] - float(base.edge_length[e])) > 1e-6}
+        return SumoNetwork(net_file, base, False, {}, MappingProxyType(scale))
     from instances.sumo_net import connection_network
 
     net, via = connection_network(net_file, name=base.name)
@@ -470,7 +478,8 @@ class _Run:
         e = self.edge_index.get(road)
         if e is not None:
             length = float(self.net.edge_length[e])
-            return self.net.edge_point(e, min(max(float(v.getLanePosition(tid)), 0.0), length))
+            at = float(v.getLanePosition(tid)) / self.sn.scale.get(e, 1.0)
+            return self.net.edge_point(e, min(max(at, 0.0), length))
         if self.sn.turns:
             c = self.sn.via.get(v.getLaneID(tid))
             if c is not None:
