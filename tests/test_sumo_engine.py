@@ -354,3 +354,58 @@ def test_corrupt_sumo_network_is_a_one_line_error(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="netconvert failed"):
         run(scen, "nearest", seed=1, objective=Objective(), opts=RunOptions(engine="sumo"))
     assert (passenger_table(run_small("nearest"))["status"] == "delivered").all()
+
+
+# ------------------------------------------------------------------------------------------ turn restrictions
+def _restricted_grid(folder: Path) -> Path:
+    """GRID as a SUMO file with the turn 1to5 -> 5to6 deleted."""
+    import subprocess
+
+    from instances.sumo_net import sumo_env, sumo_home
+
+    plain = sumo_engine.write_network(GRID, None, folder)
+    (folder / "no-turn.con.xml").write_text('<connections><delete from="1to5" to="5to6"/></connections>')
+    out = folder / "restricted.net.xml"
+    subprocess.run([str(sumo_home() / "bin" / "netconvert"), "-s", str(plain), "-x", str(folder / "no-turn.con.xml"),
+                    "-o", str(out)], check=True, capture_output=True, env=sumo_env())
+    return out
+
+
+def test_connection_network_respects_a_deleted_turn(tmp_path: Path) -> None:
+    """Without the turn, the connection-aware distance goes round the block; the junction graph does not."""
+    from instances.sumo_net import connection_network
+
+    cn, via = connection_network(_restricted_grid(tmp_path), name="restricted")
+    a, b = cn.edge_point(cn.edge_index("1to5"), 75.0), cn.edge_point(cn.edge_index("5to6"), 75.0)
+    ja, jb = GRID.edge_point(GRID.edge_index("1to5"), 75.0), GRID.edge_point(GRID.edge_index("5to6"), 75.0)
+    assert GRID.distance(ja, jb) == pytest.approx(150.0)
+    assert cn.distance(a, b) > 400.0
+    assert "1to5->5to6" not in cn.edge_ids and "1to5->5to9" in cn.edge_ids
+    assert set(via.values()) <= set(cn.edge_ids)
+
+
+def test_engine_plans_on_the_restricted_file(tmp_path: Path) -> None:
+    """A scenario whose SUMO file restricts a turn runs with every request served."""
+    scen = SmallScenario(sumo_net=_restricted_grid(tmp_path))
+    r = run(scen, "gh", seed=1, objective=Objective(), opts=RunOptions(engine="sumo", check=True))
+    check_invariants(r)
+    assert "1to5->5to6" not in r.network.edge_ids
+    assert (passenger_table(r)["status"] == "delivered").all()
+
+
+def test_midtown_connection_scc_is_473_edges() -> None:
+    """On the shipped midtown network the connection-aware SCC keeps 473 of the 494 junction-level edges."""
+    from instances.registry import MIDTOWN_NET, _data
+    from instances.sumo_net import connection_network
+
+    cn, _ = connection_network(_data(MIDTOWN_NET), name="midtown")
+    assert sum("->" not in e for e in cn.edge_ids) == 473
+
+
+def test_gui_command_uses_sumo_gui(tmp_path: Path) -> None:
+    """``gui=true`` starts sumo-gui (through TraCI) playing at once and closing at the end (not run here)."""
+    sn = sumo_engine.SumoNetwork(tmp_path / "n.net.xml", GRID, False, {})
+    cmd = sumo_engine.sumo_command(sn, tmp_path / "r.rou.xml", tmp_path, sumo_engine.SumoSettings(gui=True),
+                                   seed=1, end_s=100)
+    assert cmd[0] == "sumo-gui" and "--start" in cmd and "--quit-on-end" in cmd
+    assert sumo_engine._sumo_module(True).__name__ == "traci"
