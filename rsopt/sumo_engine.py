@@ -846,7 +846,8 @@ class _Run:
                         self._dispatch(t, j, self._sumo_list(j))
                     if self.monitor is not None:
                         self.monitor(t, len(self.measured))
-                    if t >= last_request and bool((self.state == -3).all()):
+                    # Every person delivered, or gone from SUMO (refused routes): nothing more will happen.
+                    if t >= last_request + 2 * self.settings.step_s and sim.person.getIDCount() == 0:
                         end_reason = "no more events"
                         break
             except KeyboardInterrupt:
@@ -987,7 +988,8 @@ def run_peer(
                 if stop.deliveries is not None and delivered >= stop.deliveries:
                     end_reason = f"{stop.deliveries} measured deliveries"
                     break
-                if t >= (float(requests.time[-1]) if len(requests) else 0.0) and len(odo_at) >= 2 * len(requests):
+                last = float(requests.time[-1]) if len(requests) else 0.0
+                if t >= last + 2 * settings.step_s and sim.person.getIDCount() == 0:
                     end_reason = "no more events"
                     break
         except KeyboardInterrupt:
