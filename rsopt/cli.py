@@ -68,7 +68,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     opts = RunOptions(
         vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
         deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
-        check=args.check, engine=args.engine,
+        check=args.check, engine=args.engine, engine_options=_engine_options(args),
     )
     variant = parse_variant(args.method)
     load_engine(opts.engine)
@@ -128,7 +128,7 @@ def _experiment_from_args(args: argparse.Namespace) -> Any:
     opts = RunOptions(
         vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
         deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
-        check=args.check, engine=args.engine,
+        check=args.check, engine=args.engine, engine_options=_engine_options(args),
     )
     inst = _instances_module()
     names = [x.strip() for x in args.instance.split(",")]
@@ -170,8 +170,28 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--warmup", type=float, help="seconds before measurement starts")
     p.add_argument("--speed-factor-sigma", type=float, default=0.0,
                    help="per-edge speed factor N(1, sigma) clipped to [0.8, 1.2] (default 0: free flow)")
-    p.add_argument("--engine", default="builtin", help="what moves the vehicles (default: builtin)")
+    p.add_argument("--engine", default="builtin", help="what moves the vehicles: builtin (default) or sumo")
+    # Engine settings (docs/sumo.md): passed to the engine as RunOptions.engine_options.
+    p.add_argument("--engine-option", action="append", default=[], metavar="NAME=VALUE",
+                   help="an engine setting, repeatable (sumo: step_s, pickup_dwell_s, dropoff_dwell_s, turns, "
+                        "max_steps, keep_dir)")
     p.add_argument("--check", action="store_true", help="assert the simulation invariants at every event")
+def _engine_options(args: argparse.Namespace) -> tuple[tuple[str, str], ...]:
+    """``--engine-option NAME=VALUE`` pairs, with ``--sumo-gui`` and ``--sumo-fcd`` as two of them."""
+    out = []
+    for item in args.engine_option:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise InputError(f"--engine-option {item!r} is not NAME=VALUE")
+        out.append((name.strip(), value.strip()))
+    gui, fcd = getattr(args, "sumo_gui", False), getattr(args, "sumo_fcd", None)
+    if gui:
+        out.append(("gui", "true"))
+    if fcd:
+        out.append(("fcd", fcd))
+    if (gui or fcd) and args.engine != "sumo":
+        raise InputError("--sumo-gui and --sumo-fcd need --engine sumo")
+    return tuple(out)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -195,6 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(p)
     p.add_argument("--events", action="store_true", help="also write the full event log events.csv")
     p.add_argument("--quiet", action="store_true", help="no progress bar or progress lines on stderr")
+    p.add_argument("--sumo-gui", action="store_true", help="watch the run in sumo-gui (with --engine sumo)")
+    p.add_argument("--sumo-fcd", metavar="FILE", help="write SUMO's FCD trajectories to FILE for replay")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("compare", help="run several methods on the same instances and seeds, and compare them",

@@ -88,6 +88,7 @@ class RunSpec:
         parts = [self.instance]
         if self.engine != "builtin":
             parts.append(f"engine {self.engine}")
+        parts += [f"{k}={v}" for k, v in self.options.engine_options]
         parts.append(f"omega {self.omega:g}")
         for name, flag in OPTION_FLAGS.items():
             v = getattr(self.options, name)
@@ -103,6 +104,8 @@ class RunSpec:
                  "--seed", str(self.seed), "--omega", f"{self.omega:g}"]
         if self.engine != "builtin":
             words += ["--engine", self.engine]
+        for k, v in self.options.engine_options:
+            words += ["--engine-option", f"{k}={v}"]
         for name, flag in OPTION_FLAGS.items():
             v = getattr(self.options, name)
             if v is not None and not (name == "speed_factor_sigma" and v == 0):
