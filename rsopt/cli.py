@@ -160,6 +160,24 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from rsopt.compare import console_table, parse_seeds, sweep
+    from rsopt.reproduce import paper_report, plan
+
+    seeds = tuple(parse_seeds(args.seeds)) if args.seeds else None
+    exp = plan(args.quick, seeds)
+    if not args.out.strip():
+        raise InputError("--out is empty: give a folder for the reproduction")
+    command = "rsopt " + " ".join(shlex.quote(a) for a in (args.argv or []))
+    runs, code = sweep(exp, Path(args.out), workers=args.workers, resume=args.resume, force=args.force,
+                       command=command, progress=not args.quiet,
+                       preface=lambda r: paper_report(r, args.quick))
+    if len(runs):
+        print(console_table(runs, exp.baseline))
+    print(f"wrote {Path(args.out) / 'report.md'} (the paper's tables beside ours, each claim checked), runs.csv")
+    return code
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     """The options a run and a comparison share: fleet, demand, stop rule, engine."""
     p.add_argument("--vehicles", type=int, help="fleet size (default: the instance's)")
@@ -239,6 +257,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="start again in an --out that holds a comparison")
     p.add_argument("--quiet", action="store_true", help="no progress bar or progress lines on stderr")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("reproduce", help="the paper's experiment grid (T1-T10) with its numbers beside ours",
+                       description="Run the paper's settings (spec §6) on the shipped instances and write a "
+                       "report with the paper's numbers and ours side by side, every claim checked.")
+    p.add_argument("--quick", action="store_true", help="a reduced grid (1 seed, shorter NYC runs): ~10 min")
+    p.add_argument("--seeds", help="seeds (default 1-3, or 1 with --quick)")
+    p.add_argument("--out", default="runs/reproduce", help="folder of the reproduction (default runs/reproduce)")
+    p.add_argument("--workers", type=int, help="parallel runs (default: the number of cores)")
+    p.add_argument("--resume", action="store_true", help="finish a reproduction in --out")
+    p.add_argument("--force", action="store_true", help="start again in an --out that holds one")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=cmd_reproduce)
 
     for ep in sorted(entry_points(group="rsopt.commands"), key=lambda e: e.name):
         ep.load()(sub)

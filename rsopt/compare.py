@@ -69,7 +69,10 @@ class RunSpec:
 
     def identity(self) -> dict[str, Any]:
         """What the run's outcome depends on (the variant's label does not count)."""
-        opts = {f.name: getattr(self.options, f.name) for f in fields(RunOptions)}
+        # Only the options that differ from the defaults: a new option with a default keeps old keys valid.
+        default = RunOptions()
+        opts = {f.name: getattr(self.options, f.name) for f in fields(RunOptions)
+                if getattr(self.options, f.name) != getattr(default, f.name)}
         return {
             "instance": self.instance, "method": self.variant.method,
             "overrides": [[k, v] for k, v in self.variant.overrides], "seed": self.seed, "omega": self.omega,
@@ -536,8 +539,13 @@ class Experiment:
     baseline: str | None = "gh"
     run_timeout: float | None = 1800.0
     title: str = ""
+    #: Runs given one by one (``rsopt reproduce``: settings that differ in their options); when given,
+    #: they are the sweep and the grid fields above only describe it.
+    explicit: tuple[RunSpec, ...] = ()
 
     def specs(self) -> list[RunSpec]:
+        if self.explicit:
+            return list(self.explicit)
         return build_specs(self.instances, self.variants, self.seeds, self.omegas, self.options)
 
     def settings(self) -> dict[str, Any]:
@@ -667,7 +675,7 @@ class _Terminated(KeyboardInterrupt):
 def sweep(
     experiment: Experiment, out: Path, *, workers: int | None = None, scheduler: str | None = None,
     resume: bool = False, force: bool = False, command: str = "rsopt compare", progress: bool = True,
-    figures: bool = True,
+    figures: bool = True, preface: Callable[[pd.DataFrame], str] | None = None,
 ) -> tuple[pd.DataFrame, int]:
     """Run ``experiment`` into ``out`` and write its tables, report and figures.
 
@@ -712,7 +720,8 @@ def sweep(
         if figures:
             write_figures(out, runs, passengers, experiment.baseline)
         text = report_markdown(runs, experiment.baseline, title=experiment.title or "Comparison",
-                               command=command, versions=package_versions(), figures=figures)
+                               command=command, versions=package_versions(), figures=figures,
+                               preface=preface(runs) if preface is not None else "")
         if code:
             text += (f"\n**Partial:** the sweep was stopped after {len(records)} of {len(specs)} runs; "
                      "run the same command with `--resume` to finish it.\n")

@@ -212,7 +212,7 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
 
 
 def report_markdown(runs: pd.DataFrame, baseline: str | None, *, title: str, command: str,
-                    versions: dict[str, str], figures: bool = True) -> str:
+                    versions: dict[str, str], figures: bool = True, preface: str = "") -> str:
     """The whole ``report.md`` of a comparison."""
     lines = [f"# {title or 'Comparison'}", "", f"Command: `{command}`", ""]
     n_ok = int((runs["status"] == "ok").sum())
@@ -223,6 +223,8 @@ def report_markdown(runs: pd.DataFrame, baseline: str | None, *, title: str, com
     vers = ", ".join(f"{k} {v}" for k, v in versions.items())
     lines.append(f"Versions: {vers}.")
     lines.append("")
+    if preface:
+        lines += [preface, "", "# Every setting in detail", ""]
     for setting, body in setting_sections(runs, baseline, "figures" if figures else None).items():
         lines += [f"## {setting}", "", body]
     return "\n".join(lines)

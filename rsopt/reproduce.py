@@ -1,0 +1,260 @@
+"""``rsopt reproduce``: the paper's experiment grid (spec §6, T1-T10) on the shipped instances.
+
+Each paper table becomes a set of runs (:class:`rsopt.compare.RunSpec`); the report puts the paper's
+numbers and ours side by side and marks each qualitative claim of spec §6 as holding or not, with
+paired ratios and their 95% intervals. Our instances are not the paper's (its NYC areas and demand
+slices are not published; spec §6), so absolute numbers are not expected to match: the orderings
+and ratios are what is checked.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pandas as pd
+
+from rsopt.compare import Experiment, RunSpec
+from rsopt.methods import Variant, variant
+from rsopt.report import t_interval
+from rsopt.runner import RunOptions
+
+OMEGAS = (0.05, 0.5, 0.95)
+#: Which of our methods stands for the paper's RHC and GH: the spec's literal readings, and ours.
+RHC = ("rhc", "rhc-paper")
+GH = ("gh-paper", "gh")
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One of the paper's settings on one of our instances."""
+
+    name: str
+    instance: str
+    options: RunOptions
+    about: str
+
+
+@dataclass(frozen=True)
+class PaperRow:
+    """A row of spec §6: the paper's W, Y (min), occupancy and WS for one method and ω in one setting."""
+
+    table: str
+    setting: str
+    method: str  # "RHC" or "GH"
+    omega: float
+    W: float
+    Y: float
+    occ: float | None
+    WS: float
+
+
+def settings(quick: bool) -> dict[str, Setting]:
+    """The paper's settings; ``quick`` shortens the NYC runs (fewer deliveries) to fit 10 minutes."""
+    nyc16 = 16.0  # the paper's NYC rate (spec §6), not the instances' real rates
+    s = {
+        "AA-7": Setting("AA-7", "aa-downtown", RunOptions(), "Ann Arbor, Poisson 3/min, 7 vehicles, 30 measured"),
+        "AA-4": Setting("AA-4", "aa-downtown", RunOptions(vehicles=4), "Ann Arbor, 4 vehicles, 30 measured"),
+        "NYC-8": Setting("NYC-8", "nyc-10x10", RunOptions(rate_per_min=nyc16, deliveries=50),
+                         "NYC 10x10, TLC pairs at 16/min, 8 vehicles, 50 measured"),
+        "NYC-28": Setting("NYC-28", "nyc-midtown", RunOptions(vehicles=28, rate_per_min=nyc16, deliveries=160),
+                          "NYC midtown, TLC pairs at 16/min, 28 vehicles, 160 measured"),
+        "NYC-38": Setting("NYC-38", "nyc-midtown", RunOptions(vehicles=38, rate_per_min=nyc16, deliveries=160),
+                          "NYC midtown, TLC pairs at 16/min, 38 vehicles, 160 measured"),
+        "NYC-38-1000": Setting("NYC-38-1000", "nyc-midtown",
+                               RunOptions(vehicles=38, rate_per_min=1000 / 72, deliveries=900, warmup_s=0.0),
+                               "NYC midtown, 1000 requests in about 1.2 h (13.9/min), 38 vehicles, 900 delivered"),
+    }
+    if quick:
+        s["NYC-8"] = replace(s["NYC-8"], options=replace(s["NYC-8"].options, deliveries=30))
+        s["NYC-28"] = replace(s["NYC-28"], options=replace(s["NYC-28"].options, deliveries=40))
+        s["NYC-38"] = replace(s["NYC-38"], options=replace(s["NYC-38"].options, deliveries=40))
+        s["NYC-38-1000"] = replace(s["NYC-38-1000"],
+                                   options=replace(s["NYC-38-1000"].options, deliveries=120),
+                                   about="NYC midtown, 13.9/min, 38 vehicles, 120 delivered (quick)")
+    return s
+
+
+#: Spec §6, row by row (W, Y in minutes; WS the paper's where given, else WS* derived).
+PAPER: tuple[PaperRow, ...] = (
+    PaperRow("T1", "AA-7", "RHC", 0.05, 6.5, 4.1, 1.62, 0.090),
+    PaperRow("T1", "AA-7", "RHC", 0.5, 6.0, 5.2, 2.64, 0.119),
+    PaperRow("T1", "AA-7", "RHC", 0.95, 6.2, 5.6, 3.02, 0.131),
+    PaperRow("T2", "AA-7", "RHC", 0.5, 6.5, 4.1, None, 0.113),
+    PaperRow("T2", "AA-7", "GH", 0.5, 9.6, 9.7, None, 0.205),
+    PaperRow("T3", "AA-4", "RHC", 0.5, 11.0, 5.5, 2.93, 0.176),
+    PaperRow("T3", "AA-7", "RHC", 0.5, 6.5, 4.1, 2.64, 0.113),
+    PaperRow("T4", "NYC-8", "RHC", 0.05, 9.1, 7.8, 1.96, 0.167),
+    PaperRow("T4", "NYC-8", "RHC", 0.5, 11.9, 9.0, 2.59, 0.222),
+    PaperRow("T4", "NYC-8", "RHC", 0.95, 10.3, 10.2, 3.06, 0.219),
+    PaperRow("T5", "NYC-8", "RHC", 0.5, 11.9, 9.0, None, 0.222),
+    PaperRow("T5", "NYC-8", "GH", 0.5, 21.5, 17.0, None, 0.410),
+    PaperRow("T6", "NYC-28", "RHC", 0.05, 4.1, 8.1, 2.07, 0.168),
+    PaperRow("T6", "NYC-28", "RHC", 0.5, 5.2, 12.4, 2.79, 0.187),
+    PaperRow("T6", "NYC-28", "RHC", 0.95, 7.0, 12.6, 2.83, 0.155),
+    PaperRow("T7", "NYC-28", "RHC", 0.5, 5.2, 12.4, None, 0.187),
+    PaperRow("T7", "NYC-28", "GH", 0.5, 16.1, 16.6, None, 0.348),
+    PaperRow("T8", "NYC-28", "RHC", 0.5, 5.2, 12.4, 2.79, 0.187),
+    PaperRow("T8", "NYC-38", "RHC", 0.5, 3.5, 10.7, 2.31, 0.151),
+    PaperRow("T10", "NYC-38-1000", "RHC", 0.5, 19.1, 13.7, None, 0.349),
+    PaperRow("T10", "NYC-38-1000", "GH", 0.5, 61.4, 19.0, None, 0.855),
+)
+#: T9: the paper's total execution time (s) of a run, for (8 vehicles, 50), (28, 160), (38, 160).
+PAPER_EXEC_S = {"NYC-8": 3.0, "NYC-28": 17.0, "NYC-38": 19.0}
+SWEEPS = {"T1": "AA-7", "T4": "NYC-8", "T6": "NYC-28"}
+VERSUS = {"T2": "AA-7", "T5": "NYC-8", "T7": "NYC-28", "T10": "NYC-38-1000"}
+FLEETS = {"T3": ("AA-4", "AA-7"), "T8": ("NYC-28", "NYC-38")}
+
+
+def plan(quick: bool, seeds: tuple[int, ...] | None = None) -> Experiment:
+    """The runs of the reproduction: ω sweeps of RHC, RHC against GH, and the fleet comparisons."""
+    seeds = seeds or ((1,) if quick else (1, 2, 3))
+    st = settings(quick)
+    rhc = {m: variant(m) for m in RHC}
+    gh = {m: variant(m) for m in GH}
+    wanted: dict[tuple[str, float, str], Variant] = {}
+    sweep_methods = RHC[:1] if quick else RHC
+    for name in SWEEPS.values():
+        for w in OMEGAS:
+            for m in sweep_methods:
+                wanted[(name, w, m)] = rhc[m]
+    for name in VERSUS.values():
+        for m in RHC:
+            wanted[(name, 0.5, m)] = rhc[m]
+        for m in GH:
+            wanted[(name, 0.5, m)] = gh[m]
+    for pair in FLEETS.values():
+        for name in pair:
+            for m in RHC:
+                wanted[(name, 0.5, m)] = rhc[m]
+    specs = [RunSpec(st[name].instance, v, s, w, st[name].options)
+             for (name, w, _), v in wanted.items() for s in seeds]
+    variants = tuple(dict.fromkeys(v for v in wanted.values()))
+    return Experiment(
+        instances=tuple(dict.fromkeys(x.instance for x in st.values())), variants=variants, seeds=seeds,
+        omegas=OMEGAS, options=RunOptions(), baseline="gh", run_timeout=1800.0,
+        title="Reproduction of Chen & Cassandras (spec §6)" + (" — quick grid" if quick else ""),
+        explicit=tuple(specs),
+    )
+
+
+def _setting_key(st: Setting, omega: float) -> str:
+    return RunSpec(st.instance, variant("gh"), 1, omega, st.options).setting
+
+
+def _mean(runs: pd.DataFrame, key: str, method: str, col: str) -> float:
+    g = runs[(runs["setting"] == key) & (runs["variant"] == method) & (runs["status"] == "ok")]
+    v = pd.to_numeric(g[col], errors="coerce").dropna()
+    return float(v.mean()) if len(v) else math.nan
+
+
+def _paired(runs: pd.DataFrame, key_a: str, a: str, key_b: str, b: str) -> np.ndarray:
+    """Per seed: WS of (key_a, a) over WS of (key_b, b), on the seeds where both finished."""
+    ok = runs[runs["status"] == "ok"]
+    x = ok[(ok["setting"] == key_a) & (ok["variant"] == a)].set_index("seed")["weighted_sum"]
+    y = ok[(ok["setting"] == key_b) & (ok["variant"] == b)].set_index("seed")["weighted_sum"]
+    common = sorted(set(x.index) & set(y.index))
+    return np.array([float(x[s]) / float(y[s]) for s in common])
+
+
+def _f(x: float | None, nd: int = 2) -> str:
+    return "–" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
+
+
+def _ratio_text(r: np.ndarray) -> str:
+    m, lo, hi = t_interval(r)
+    if not len(r):
+        return "–"
+    ci = f" [{lo:.3f}, {hi:.3f}]" if math.isfinite(lo) else ""
+    return f"{m:.3f}{ci} (n={len(r)})"
+
+
+def paper_report(runs: pd.DataFrame, quick: bool) -> str:
+    """The paper-against-ours tables and the verdict on every qualitative claim of spec §6."""
+    st = settings(quick)
+    out = ["## The paper's tables and ours", "",
+           "Ours: mean over seeds of the runs that finished. `rhc` is our chosen readings, `rhc-paper` the spec's "
+           "literal ones; `gh-paper` is the paper's GH read literally (own waiting only), `gh` spec §5's stronger "
+           "GH. The instances differ from the paper's (see the setting descriptions), so compare orderings and "
+           "ratios, not absolute values.", ""]
+    header = ["table", "setting", "method", "ω", "paper W", "paper Y", "paper occ", "paper WS",
+              "ours", "W", "Y", "occ", "WS"]
+    rows = []
+    for pr in PAPER:
+        key = _setting_key(st[pr.setting], pr.omega)
+        ours = RHC if pr.method == "RHC" else GH
+        for m in ours:
+            if not len(runs[(runs["setting"] == key) & (runs["variant"] == m)]):
+                continue
+            rows.append([pr.table, st[pr.setting].about, pr.method, f"{pr.omega:g}", _f(pr.W, 1), _f(pr.Y, 1),
+                         _f(pr.occ), _f(pr.WS, 3), f"`{m}`", _f(_mean(runs, key, m, "mean_wait_min")),
+                         _f(_mean(runs, key, m, "mean_travel_min")), _f(_mean(runs, key, m, "occupancy")),
+                         _f(_mean(runs, key, m, "weighted_sum"), 3)])
+    out.append(_table(header, rows))
+    out += ["", "### T9: execution time", "",
+            "The paper's total execution time per run against our total decision wall time (the controller "
+            "alone) and whole-run wall time, mean over seeds, ω = 0.5.", ""]
+    rows = []
+    for name, paper_s in PAPER_EXEC_S.items():
+        key = _setting_key(st[name], 0.5)
+        for m in RHC:
+            g = runs[(runs["setting"] == key) & (runs["variant"] == m) & (runs["status"] == "ok")]
+            if not len(g):
+                continue
+            rows.append([st[name].about, f"`{m}`", _f(paper_s, 0), _f(float(g["wall_s"].mean()), 1),
+                         _f(float(pd.to_numeric(g["decision_ms_median"]).mean()), 2),
+                         _f(float(pd.to_numeric(g["decision_ms_p95"]).mean()), 2)])
+    out.append(_table(["setting", "method", "paper s", "our run wall s", "decision ms median", "p95"], rows))
+    out += ["", "## The paper's claims, checked", ""]
+    out += claims(runs, st)
+    return "\n".join(out)
+
+
+def claims(runs: pd.DataFrame, st: dict[str, Setting]) -> list[str]:
+    """Each qualitative claim of spec §6, with the numbers that decide it."""
+    lines = []
+    lines.append("**RHC's WS beats GH's by a factor of 1.8-2.5 in every setting** (holds where RHC/GH ≤ 1/1.8 = "
+                 "0.556). Paired ratio RHC / GH on the same seeds, mean [95% interval]:")
+    lines.append("")
+    rows = []
+    for table, name in VERSUS.items():
+        key = _setting_key(st[name], 0.5)
+        for r in RHC:
+            for g in GH:
+                ratio = _paired(runs, key, r, key, g)
+                if not len(ratio):
+                    continue
+                verdict = "holds" if float(ratio.mean()) <= 1 / 1.8 else "does not hold"
+                rows.append([table, st[name].about, f"`{r}` / `{g}`", _ratio_text(ratio), verdict])
+    lines.append(_table(["table", "setting", "ratio", "mean [95% CI]", "claim"], rows))
+    for what, col in (("Occupancy rises with ω", "occupancy"), ("Y rises with ω", "mean_travel_min")):
+        lines += ["", f"**{what}** (T1, T4, T6): means at ω = 0.05 / 0.5 / 0.95.", ""]
+        rows = []
+        for table, name in SWEEPS.items():
+            for m in RHC:
+                vals = [_mean(runs, _setting_key(st[name], w), m, col) for w in OMEGAS]
+                if not all(math.isfinite(v) for v in vals):
+                    continue
+                ok = vals[0] < vals[1] < vals[2]
+                rows.append([table, st[name].about, f"`{m}`", " / ".join(_f(v) for v in vals),
+                             "holds" if ok else "does not hold"])
+        lines.append(_table(["table", "setting", "method", "values", "claim"], rows))
+    lines += ["", "**More vehicles lower WS** (T3, T8): paired ratio WS(more vehicles) / WS(fewer), same seeds.", ""]
+    rows = []
+    for table, (few, many) in FLEETS.items():
+        for m in RHC:
+            ratio = _paired(runs, _setting_key(st[many], 0.5), m, _setting_key(st[few], 0.5), m)
+            if not len(ratio):
+                continue
+            _, _, hi = t_interval(ratio)
+            verdict = "holds" if float(ratio.mean()) < 1 and (not math.isfinite(hi) or hi < 1) else (
+                "holds on the mean only" if float(ratio.mean()) < 1 else "does not hold")
+            rows.append([table, f"{st[many].about} vs {st[few].about}", f"`{m}`", _ratio_text(ratio), verdict])
+    lines.append(_table(["table", "settings", "method", "mean [95% CI]", "claim"], rows))
+    return lines
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])

@@ -1,0 +1,79 @@
+"""`rsopt reproduce`: the paper's grid, its numbers, and the verdicts on its claims."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from rsopt.reproduce import FLEETS, OMEGAS, PAPER, SWEEPS, VERSUS, _setting_key, claims, paper_report, plan, settings
+
+
+@pytest.mark.parametrize("row", PAPER, ids=lambda r: f"{r.table}-{r.method}-{r.omega}")
+def test_paper_rows_satisfy_ws(row) -> None:  # type: ignore[no-untyped-def]
+    """Every paper row satisfies WS = (ωW + (1-ω)Y)/47 to within 0.0005 (spec §7)."""
+    assert abs((row.omega * row.W + (1 - row.omega) * row.Y) / 47 - row.WS) <= 0.0005
+
+
+@pytest.mark.parametrize("quick", [True, False])
+def test_plan_covers_every_table(quick: bool) -> None:
+    """The grid has every setting the tables and claims need, each run once."""
+    exp = plan(quick)
+    specs = exp.specs()
+    assert len({s.key for s in specs}) == len(specs)
+    st = settings(quick)
+    have = {(s.setting, s.variant.label) for s in specs}
+    for name in SWEEPS.values():
+        for w in OMEGAS:
+            assert (_setting_key(st[name], w), "rhc") in have
+    for name in VERSUS.values():
+        for m in ("rhc", "rhc-paper", "gh", "gh-paper"):
+            assert (_setting_key(st[name], 0.5), m) in have
+    for pair in FLEETS.values():
+        for name in pair:
+            assert (_setting_key(st[name], 0.5), "rhc") in have
+    assert {s.seed for s in specs} == ({1} if quick else {1, 2, 3})
+    if quick:
+        assert len(specs) <= 30
+
+
+def _fake_runs(rhc_ws: float, gh_ws: float, occ_up: bool) -> pd.DataFrame:
+    st = settings(False)
+    rows = []
+    for seed in (1, 2, 3):
+        jitter = 1 + 0.01 * seed
+        for name in SWEEPS.values():
+            for k, w in enumerate(OMEGAS):
+                occ = 1.0 + k if occ_up else 3.0 - k
+                rows.append(dict(setting=_setting_key(st[name], w), variant="rhc", seed=seed, status="ok",
+                                 weighted_sum=rhc_ws * jitter, occupancy=occ, mean_travel_min=5.0 + k,
+                                 mean_wait_min=5.0))
+        for name in VERSUS.values():
+            for m, ws in (("rhc", rhc_ws), ("gh", gh_ws)):
+                rows.append(dict(setting=_setting_key(st[name], 0.5), variant=m, seed=seed, status="ok",
+                                 weighted_sum=ws * jitter, occupancy=2.0, mean_travel_min=5.0, mean_wait_min=5.0))
+        for few, many in FLEETS.values():
+            for name, ws in ((few, 0.2), (many, 0.1)):
+                rows.append(dict(setting=_setting_key(st[name], 0.5), variant="rhc", seed=seed, status="ok",
+                                 weighted_sum=ws * jitter, occupancy=2.0, mean_travel_min=5.0, mean_wait_min=5.0))
+    runs = pd.DataFrame(rows).drop_duplicates(["setting", "variant", "seed"])
+    return runs.assign(wall_s=1.0, decision_ms_median=1.0, decision_ms_p95=2.0)
+
+
+def test_claims_verdicts() -> None:
+    """RHC at half of GH holds the 1.8-2.5x claim; RHC at 0.9 of GH does not; monotone sweeps hold."""
+    text = "\n".join(claims(_fake_runs(0.1, 0.2, True), settings(False)))
+    assert "`rhc` / `gh` | 0.500" in text and "does not hold" not in text.split("**Occupancy")[0]
+    text = "\n".join(claims(_fake_runs(0.18, 0.2, False), settings(False)))
+    assert "0.900" in text and "does not hold" in text.split("**Occupancy")[0]
+    occ = text.split("**Occupancy")[1].split("**Y rises")[0]
+    assert "does not hold" in occ
+    fleets = text.split("**More vehicles")[1]
+    assert "| holds |" in fleets and "does not hold" not in fleets
+
+
+def test_paper_report_has_both_columns() -> None:
+    """The report lists the paper's numbers beside ours for every row we ran."""
+    text = paper_report(_fake_runs(0.1, 0.2, True), quick=False)
+    row = "| T2 | Ann Arbor, Poisson 3/min, 7 vehicles, 30 measured | GH | 0.5 | 9.6 | 9.7 | – | 0.205 | `gh` |"
+    assert row in text
+    assert "## The paper's claims, checked" in text
