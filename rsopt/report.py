@@ -167,18 +167,29 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
         s = slug(str(setting))
         if len(passengers):
             p = passengers[(passengers["setting"] == setting) & passengers["measured"].astype(bool)]
-            fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-            panels = ((axes[0], "wait_s", "waiting time (min)"), (axes[1], "travel_s", "travel time (min)"))
-            for ax, col, name in panels:
-                vals = p[col].to_numpy(dtype=float) / 60 if len(p) else np.zeros(0)
-                top = float(np.nanpercentile(vals, 99)) if len(vals) else 1.0
-                bins = np.linspace(0, max(top, 1e-6), 30)
-                for var, g in p.groupby("variant", sort=False):
-                    ax.hist(g[col].to_numpy(dtype=float) / 60, bins=bins, histtype="step", density=True,
-                            label=str(var), linewidth=1.4)
-                ax.set_xlabel(name)
-                ax.set_ylabel("density")
-            axes[1].legend(fontsize=7)
+            groups = [(str(v), g) for v, g in p.groupby("variant", sort=False)]
+            panels = (("wait_s", "waiting time (min)"), ("travel_s", "travel time (min)"))
+            if len(groups) <= 6:  # histograms, like the paper's figures
+                fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+                for ax, (col, name) in zip(axes, panels, strict=True):
+                    vals = p[col].to_numpy(dtype=float) / 60 if len(p) else np.zeros(0)
+                    top = float(np.nanpercentile(vals, 99)) if len(vals) else 1.0
+                    bins = np.linspace(0, max(top, 1e-6), 30)
+                    for var, g in groups:
+                        ax.hist(g[col].to_numpy(dtype=float) / 60, bins=bins, histtype="step", density=True,
+                                label=var, linewidth=1.4)
+                    ax.set_xlabel(name)
+                    ax.set_ylabel("density")
+                axes[1].legend(fontsize=7)
+            else:  # too many curves for one histogram: a box per method
+                fig, axes = plt.subplots(1, 2, figsize=(11, 0.28 * len(groups) + 1.5), sharey=True)
+                for ax, (col, name) in zip(axes, panels, strict=True):
+                    ax.boxplot([g[col].to_numpy(dtype=float) / 60 for _, g in groups], vert=False,
+                               showfliers=False, widths=0.6)
+                    ax.set_xlabel(name)
+                axes[0].set_yticks(range(1, len(groups) + 1))
+                axes[0].set_yticklabels([v for v, _ in groups], fontsize=7)
+                axes[0].invert_yaxis()
             fig.suptitle(str(setting), fontsize=9)
             fig.tight_layout()
             path = fig_dir / f"{s}-times.png"
@@ -188,7 +199,7 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
         r = ratios[ratios["setting"] == setting] if len(ratios) else ratios
         if len(r):
             variants = list(dict.fromkeys(r["variant"]))
-            fig, ax = plt.subplots(figsize=(max(4.0, 1.1 * len(variants) + 2), 3.4))
+            fig, ax = plt.subplots(figsize=(min(16.0, max(4.0, 0.6 * len(variants) + 2)), 4.2))
             for k, var in enumerate(variants):
                 v = r[r["variant"] == var]["ratio"].to_numpy(dtype=float)
                 jitter = np.linspace(-0.15, 0.15, len(v)) if len(v) > 1 else np.zeros(len(v))
@@ -200,7 +211,7 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
                     ax.plot([k + 0.3], [m], "s", color="black")
             ax.axhline(1.0, color="grey", linestyle="--", linewidth=1)
             ax.set_xticks(range(len(variants)))
-            ax.set_xticklabels(variants, rotation=20, ha="right", fontsize=7)
+            ax.set_xticklabels(variants, rotation=35, ha="right", fontsize=7)
             ax.set_ylabel(f"WS / WS of {baseline} (same seed)")
             ax.set_title(str(setting), fontsize=9)
             fig.tight_layout()
