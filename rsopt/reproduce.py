@@ -114,11 +114,9 @@ def plan(quick: bool, seeds: tuple[int, ...] | None = None) -> Experiment:
     rhc = {m: variant(m) for m in RHC}
     gh = {m: variant(m) for m in GH}
     wanted: dict[tuple[str, float, str], Variant] = {}
-    sweep_methods = RHC[:1] if quick else RHC
-    for name in SWEEPS.values():
+    for name in SWEEPS.values():  # the ω sweeps: our chosen RHC (the comparisons below have both)
         for w in OMEGAS:
-            for m in sweep_methods:
-                wanted[(name, w, m)] = rhc[m]
+            wanted[(name, w, "rhc")] = rhc["rhc"]
     for name in VERSUS.values():
         for m in RHC:
             wanted[(name, 0.5, m)] = rhc[m]
