@@ -73,10 +73,13 @@ class RunSpec:
         default = RunOptions()
         opts = {f.name: getattr(self.options, f.name) for f in fields(RunOptions)
                 if getattr(self.options, f.name) != getattr(default, f.name)}
+        # The method's full resolved parameters, not only the overrides: a run of `rhc` made before
+        # its preset changed is not a run of today's `rhc`.
+        params = sorted((k, v) for k, v in self.variant.parameters.items())
         return {
             "instance": self.instance, "method": self.variant.method,
-            "overrides": [[k, v] for k, v in self.variant.overrides], "seed": self.seed, "omega": self.omega,
-            "options": opts,
+            "overrides": [[k, v] for k, v in self.variant.overrides], "parameters": [[k, v] for k, v in params],
+            "seed": self.seed, "omega": self.omega, "options": opts,
         }
 
     @property

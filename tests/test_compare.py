@@ -379,3 +379,15 @@ def test_same_seed_same_passengers_across_sweeps(tmp_path: Path) -> None:
     a = (tmp_path / "a" / "passengers.csv").read_bytes()
     assert a == (tmp_path / "b" / "passengers.csv").read_bytes()
     assert np.isfinite(pd.read_csv(tmp_path / "a" / "passengers.csv")["wait_s"]).any()
+
+
+def test_key_follows_the_resolved_parameters_not_the_label() -> None:
+    """A run's key changes with the method's resolved defaults, and not with a renamed label."""
+    import dataclasses
+
+    v = variant("rhc")
+    spec = RunSpec("grid-11", v, 1, 0.5, SMALL)
+    renamed = RunSpec("grid-11", dataclasses.replace(v, name="my-rhc"), 1, 0.5, SMALL)
+    assert renamed.key == spec.key and renamed.variant.label == "my-rhc"
+    other_preset = dataclasses.replace(v, parameters={**v.parameters, "mu": 0.1})
+    assert RunSpec("grid-11", other_preset, 1, 0.5, SMALL).key != spec.key
