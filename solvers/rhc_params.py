@@ -154,10 +154,11 @@ def _integer(x: object) -> bool:
 #: ``rhc-paper-enum`` and ``rhc-paper-milp``.
 PAPER = RHCParams()
 
-#: The readings chosen for ``rhc``, ``rhc-enum`` and ``rhc-milp``: the one place they are set.
-#: Provisional (the best known before the ablation of issue 10): A21 ``exclusive_future``, A12
-#: ``sticky_target``, Λ = 120 s (A29) and μ = 0.75 (A14).
-CHOSEN = RHCParams(mu=0.75, discount_scale=120.0, sticky_target=True, exclusive_future=True)
+#: The readings chosen for ``rhc``, ``rhc-enum`` and ``rhc-milp``: the one place they are set. Chosen by
+#: the held-out ablation of docs/ablation.md (tuning seeds 1-10 of aa-downtown, nyc-10x10, grid-11):
+#: A21 ``exclusive_future``, A12 ``sticky_target``, a loaded vehicle never idles, Λ = 60 s (A29),
+#: μ = 0.75 (A14); everything else as in ``PAPER``.
+CHOSEN = RHCParams(mu=0.75, discount_scale=60.0, sticky_target=True, exclusive_future=True, loaded_never_idle=True)
 
 #: Presets by name (``rsopt crosscheck --preset``).
 PRESETS = {"rhc": CHOSEN, "rhc-paper": PAPER}
