@@ -33,7 +33,7 @@ from rsopt.errors import InputError, RunStopped
 from rsopt.methods import Variant, variant
 from rsopt.model import Objective
 from rsopt.progress import SweepProgress as Progress
-from rsopt.runner import RunOptions, _atomic_write, load_engine, package_versions, prepare_out
+from rsopt.runner import RunOptions, _atomic_write, _json_default, load_engine, package_versions, prepare_out
 
 #: The per-run table, in this column order (``docs/compare.md`` defines each column).
 RUN_COLUMNS = [
@@ -374,14 +374,6 @@ class SweepStore:
             return None
         rec["passengers_csv"] = csv
         return rec
-
-
-def _json_default(o: Any) -> Any:
-    if hasattr(o, "item"):
-        return o.item()
-    if isinstance(o, (set, frozenset, tuple)):
-        return list(o)
-    return str(o)
 
 
 # ---------------------------------------------------------------------------------------- executors

@@ -191,11 +191,7 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
                 axes[0].set_yticklabels([v for v, _ in groups], fontsize=7)
                 axes[0].invert_yaxis()
             fig.suptitle(str(setting), fontsize=9)
-            fig.tight_layout()
-            path = fig_dir / f"{s}-times.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            written.append(path)
+            written.append(_save(plt, fig, fig_dir / f"{s}-times.png"))
         r = ratios[ratios["setting"] == setting] if len(ratios) else ratios
         if len(r):
             variants = list(dict.fromkeys(r["variant"]))
@@ -214,12 +210,15 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
             ax.set_xticklabels(variants, rotation=35, ha="right", fontsize=7)
             ax.set_ylabel(f"WS / WS of {baseline} (same seed)")
             ax.set_title(str(setting), fontsize=9)
-            fig.tight_layout()
-            path = fig_dir / f"{s}-ratios.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            written.append(path)
+            written.append(_save(plt, fig, fig_dir / f"{s}-ratios.png"))
     return written
+
+
+def _save(plt: Any, fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def report_markdown(runs: pd.DataFrame, baseline: str | None, *, title: str, command: str,
