@@ -81,6 +81,13 @@ def _first_line(text: str) -> str:
     return ""
 
 
+def _read_error(exc: Exception) -> str:
+    """What sumolib's reader choked on, in words (a KeyError is an attribute sumolib needs and did not find)."""
+    if isinstance(exc, KeyError) and exc.args:
+        return f"missing attribute {exc.args[0]!r}"
+    return _first_line(str(exc)) or type(exc).__name__
+
+
 def read_sumo_network(
     path: str | Path,
     *,
@@ -124,7 +131,7 @@ def read_sumo_network(
     try:
         net = sumolib.net.readNet(str(path), withInternal=False)
     except Exception as exc:  # lxml, sax, gzip and sumolib's own KeyErrors all mean a corrupt file
-        detail = _first_line(str(exc)) or type(exc).__name__
+        detail = _read_error(exc)
         raise InputError(f"network file {str(path)!r}: not a readable SUMO network ({detail})") from None
     nodes = net.getNodes()
     edges = net.getEdges(withInternal=False)
@@ -224,6 +231,8 @@ def read_osm_network(path: str | Path, *, name: str | None = None, **kwargs: obj
 def load_network(path: str | Path, *, name: str | None = None) -> RoadNetwork:
     """A SUMO (``.net.xml[.gz]``) or OSM (``.osm``, ``.osm.xml``, ``.osm.xml.gz``) file, by its suffix."""
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"network file {str(path)!r}: a folder, not a file")
     if _has_suffix(path, SUMO_SUFFIXES):
         return read_sumo_network(path, name=name)
     if _has_suffix(path, OSM_SUFFIXES):
@@ -256,7 +265,7 @@ def connection_network(
     try:
         net = sumolib.net.readNet(str(path), withInternal=True)
     except Exception as exc:  # see read_sumo_network
-        detail = _first_line(str(exc)) or type(exc).__name__
+        detail = _read_error(exc)
         raise InputError(f"network file {str(path)!r}: not a readable SUMO network ({detail})") from None
     edges = [e for e in net.getEdges(withInternal=False) if e.allows(vclass)]
     node_ids: list[str] = []

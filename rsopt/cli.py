@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
+import shutil
+import signal
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -18,7 +20,7 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
-from rsopt.errors import InputError, PolicyError
+from rsopt.errors import InputError, PolicyError, RunStopped
 from rsopt.methods import method_names
 from rsopt.model import Objective
 
@@ -58,12 +60,15 @@ def cmd_instances(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from rsopt.methods import parse_variant
-    from rsopt.runner import RunOptions, load_engine, prepare_out, run, write_run
+    from rsopt.methods import make_policy, parse_variant
+    from rsopt.progress import RunProgress
+    from rsopt.runner import RunOptions, check_out, load_engine, prepare_out, run, stop_rule, write_run
 
-    # Cheap checks first: no map is converted and no minute simulated for a run that cannot be written.
+    # Every check comes before anything is created: bad input leaves the disk as it was.
     if not 0.0 <= args.omega <= 1.0:
         raise InputError(f"--omega {args.omega} is not in [0, 1]")
+    if args.seed < 0:
+        raise InputError(f"--seed {args.seed} is not an integer >= 0")
     objective = Objective(omega=args.omega)
     opts = RunOptions(
         vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
@@ -71,37 +76,137 @@ def cmd_run(args: argparse.Namespace) -> int:
         check=args.check, engine=args.engine, engine_options=_engine_options(args),
     )
     variant = parse_variant(args.method)
+    make_policy(variant.method, dict(variant.overrides))  # a bad parameter is refused before any work
     load_engine(opts.engine)
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the run files")
-    prepare_out(Path(args.out))
+    out = Path(args.out)
+    check_out(out, force=args.force)
     instance = _load_instance(args)
-    from rsopt.progress import RunProgress
-    from rsopt.runner import stop_rule
-
     stop = stop_rule(instance, opts)
+    for line in _demand_lines(instance, opts):
+        print(f"rsopt: {line}", file=sys.stderr)
+    print(f"rsopt: {_settings_line(instance, opts, stop, args)}", file=sys.stderr)
+
+    created = prepare_out(out)
     progress = RunProgress(label=f"{variant.label} on {instance.name}, seed {args.seed}", end_time=stop.end_time,
                            deliveries=stop.deliveries, enabled=not args.quiet)
+    term = _Sigterm()
     try:
-        result = run(instance, variant.method, seed=args.seed, objective=objective, opts=opts,
-                     overrides=dict(variant.overrides), monitor=progress)
+        with term.raising():
+            result = run(instance, variant.method, seed=args.seed, objective=objective, opts=opts,
+                         overrides=dict(variant.overrides), monitor=progress)
+    except BaseException:
+        if created is not None:  # nothing was written: leave no folder of ours behind
+            shutil.rmtree(created, ignore_errors=True)
+        raise
     finally:
         progress.close()
-    summary = write_run(Path(args.out), result, instance=instance, method=variant.label, objective=objective,
-                        opts=opts, write_events=args.events)
+    with term.deferred():  # a SIGTERM now waits until the run files are written
+        summary = write_run(out, result, instance=instance, method=variant.label, objective=objective,
+                            opts=opts, write_events=args.events)
     w, y = summary["W_min"]["mean"], summary["Y_min"]["mean"]
     ws = summary["WS"]
     print(f"{args.method} on {instance.name}, seed {args.seed}, omega {args.omega}: {summary['end_reason']}; "
-          f"measured {summary['measured']}, delivered {summary['delivered']}, "
-          f"waiting {summary['waiting_at_end']}")
+          f"measured {summary['measured']} (delivered after the warm-up: the metrics' sample), "
+          f"delivered {summary['delivered']} (in all), waiting {summary['waiting_at_end']} (not picked up at the end)")
     if ws is not None:
         print(f"W {w:.2f} min  Y {y:.2f} min  WS {ws:.4f}  occupancy "
               f"{summary['occupancy']['occupied_time_avg'] or 0:.2f}  decisions {summary['decisions']} "
               f"(mean {summary['wall']['decision_mean_ms'] or 0:.2f} ms)")
     for note in summary["notes"]:
         print(f"note: {note}")
-    print(f"wrote {Path(args.out) / 'passengers.csv'}, decisions.csv, summary.json")
-    return 130 if result.end_reason == "interrupted" else 0
+    print(f"wrote {out / 'passengers.csv'}, decisions.csv, summary.json")
+    if result.end_reason == "interrupted":
+        return 130
+    if result.end_reason == f"stopped: {_SIGTERM_REASON}" or term.received:
+        return 143
+    return 0
+
+
+_SIGTERM_REASON = "SIGTERM"
+
+
+class _Sigterm:
+    """SIGTERM during a run: stop the simulation with a partial run, as Ctrl-C does (exit code 143)."""
+
+    def __init__(self) -> None:
+        self.received = False
+        self._defer = False
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.received = True
+        if not self._defer:
+            raise RunStopped(_SIGTERM_REASON)
+
+    def _install(self, defer: bool) -> Any:
+        from contextlib import contextmanager
+
+        @contextmanager
+        def ctx() -> Any:
+            import threading
+
+            if threading.current_thread() is not threading.main_thread():
+                yield
+                return
+            old = signal.getsignal(signal.SIGTERM)
+            self._defer = defer
+            signal.signal(signal.SIGTERM, self._handle)
+            try:
+                yield
+            finally:
+                signal.signal(signal.SIGTERM, old)
+
+        return ctx()
+
+    def raising(self) -> Any:
+        return self._install(defer=False)
+
+    def deferred(self) -> Any:
+        return self._install(defer=True)
+
+
+def _demand_lines(instance: Any, opts: Any) -> list[str]:
+    """What reading the user's trips kept and dropped, and what is odd about the replay or the rate."""
+    report = instance.summary().get("demand_report") or {}
+    if report.get("kind") != "tlc" or not instance.name.startswith("custom:"):
+        return []
+    lines = []
+    part = report.get("replay") or report.get("pairs")
+    if part:
+        dropped = ", ".join(f"{reason} {n}" for reason, n in part["dropped"].items() if n)
+        lines.append(f"trips {part['source']}: kept {part['kept']} of {part['rows']} rows"
+                     + (f"; dropped: {dropped}" if dropped else "; none dropped"))
+    replay = report.get("replay")
+    if replay and opts.rate_per_min is None:
+        span, rate = float(replay["span_s"]), float(replay["measured_rate_per_min"])
+        if span > 86400.0:
+            lines.append(f"the trips span {span / 86400.0:.1f} days, replayed literally at {rate:.2f}/min: cut the "
+                         "file to a window (a few hours), or pass --rate to resample the trips' pairs")
+    elif opts.rate_per_min is not None:
+        pairs = getattr(instance.demand_model, "pairs", None)
+        try:
+            real = pairs.measured_rate_per_min() if pairs is not None else None
+        except InputError:
+            real = None
+        if real and not 0.1 <= opts.rate_per_min / real <= 10.0:
+            lines.append(f"--rate {opts.rate_per_min:g}/min is {opts.rate_per_min / real:.3g} times the trips' "
+                         f"real rate ({real:.2f}/min)")
+    return lines
+
+
+def _settings_line(instance: Any, opts: Any, stop: Any, args: argparse.Namespace) -> str:
+    """One line with every setting that shapes the run, given or not."""
+    vehicles = instance.vehicles if opts.vehicles is None else opts.vehicles
+    capacity = instance.capacity if opts.capacity is None else opts.capacity
+    rate = instance.rate_per_min if opts.rate_per_min is None else opts.rate_per_min
+    if stop.deliveries is not None:
+        rule = f"stop after {stop.deliveries} measured deliveries"
+        rule += f" or at {stop.end_time:g} s" if stop.end_time is not None else ""
+    else:
+        rule = f"stop at {stop.end_time:g} s"
+    return (f"{args.method} on {instance.name}: {vehicles} vehicles x {capacity} seats, {rate:.2f} requests/min, "
+            f"warm-up {stop.warmup:g} s, {rule}, seed {args.seed}, omega {args.omega:g}, engine {opts.engine}")
 
 
 def _experiment_from_args(args: argparse.Namespace) -> Any:
@@ -165,9 +270,15 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicles", type=int, help="fleet size (default: the instance's)")
     p.add_argument("--capacity", type=int, help="seats per vehicle (default: the instance's)")
     p.add_argument("--rate", type=float, help="requests per minute (TLC demand: resample at this rate)")
-    p.add_argument("--end-time", type=float, help="stop after this many simulated seconds")
-    p.add_argument("--deliveries", type=int, help="stop after this many measured deliveries")
-    p.add_argument("--warmup", type=float, help="seconds before measurement starts")
+    p.add_argument("--end-time", type=float,
+                   help="stop after this many simulated seconds (default: the instance's stop rule; shipped "
+                   "instances stop on deliveries, a --trips replay an hour after its last request)")
+    p.add_argument("--deliveries", type=int,
+                   help="stop after this many measured deliveries (default: the instance's: 30 on aa-downtown "
+                   "and grid-11, 50 on nyc-10x10, 160 on nyc-midtown)")
+    p.add_argument("--warmup", type=float,
+                   help="simulated seconds before measurement starts (default: the instance's, 1200 for the "
+                   "shipped instances, 0 for a --trips replay); an --end-time within the warm-up is refused")
     p.add_argument("--speed-factor-sigma", type=float, default=0.0,
                    help="per-edge speed factor N(1, sigma) clipped to [0.8, 1.2] (default 0: free flow)")
     p.add_argument("--engine", default="builtin", help="what moves the vehicles: builtin (default) or sumo")
@@ -176,6 +287,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="an engine setting, repeatable (sumo: step_s, pickup_dwell_s, dropoff_dwell_s, turns, "
                         "max_steps, keep_dir)")
     p.add_argument("--check", action="store_true", help="assert the simulation invariants at every event")
+
+
 def _engine_options(args: argparse.Namespace) -> tuple[tuple[str, str], ...]:
     """``--engine-option NAME=VALUE`` pairs, with ``--sumo-gui`` and ``--sumo-fcd`` as two of them."""
     out = []
@@ -194,15 +307,40 @@ def _engine_options(args: argparse.Namespace) -> tuple[tuple[str, str], ...]:
     return tuple(out)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``rsopt: error: run: ...``) and no abbreviated options."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)  # `--vehicle 3` is a mistake, not `--vehicles 3`
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> Any:
+        command = self.prog.partition(" ")[2]
+        where = f"{command}: " if command else ""
+        see = f"rsopt {command} --help" if command else "rsopt --help"
+        self.exit(2, f"rsopt: error: {where}{message} (see `{see}`)\n")
+
+
+DESCRIPTION = ("Ride-sharing dispatch methods on real road networks: run one method (rsopt run), compare several "
+               "(rsopt compare), list the instances (rsopt instances).")
+
+SUMMARY_WORDS = ("The last lines of a run: 'measured' counts the passengers delivered after the warm-up that the "
+                 "metrics W, Y and WS average over; 'delivered' all passengers delivered; 'waiting' the requests "
+                 "not yet picked up when the run ended.")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rsopt", description=__doc__.splitlines()[0] if __doc__ else None)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="rsopt", description=DESCRIPTION)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("instances", help="list the shipped instances")
     p.add_argument("--json", action="store_true", help="print a JSON list of objects")
     p.set_defaults(func=cmd_instances)
 
-    p = sub.add_parser("run", help="simulate one method on one instance and write the run files")
+    p = sub.add_parser("run", help="simulate one method on one instance and write the run files",
+                       description="Simulate one method on one instance and write passengers.csv, decisions.csv "
+                       "and summary.json. The settings that shape the run (fleet, rate, warm-up, stop rule, "
+                       "seed, omega) are echoed in one line on stderr first.", epilog=SUMMARY_WORDS)
     p.add_argument("--instance", help="a shipped instance (see `rsopt instances`)")
     p.add_argument("--network", help="your own SUMO (.net.xml[.gz]) or OpenStreetMap (.osm[.xml][.gz]) file")
     p.add_argument("--trips", help="your own TLC-style trip CSV, matched to --network")
@@ -212,6 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--omega", type=float, default=0.5,
                    help="weight of waiting against travel time, in [0, 1] (default 0.5)")
     p.add_argument("--out", required=True, help="folder for passengers.csv, decisions.csv, summary.json")
+    p.add_argument("--force", action="store_true", help="replace the run in an --out that holds one already")
     _add_run_options(p)
     p.add_argument("--events", action="store_true", help="also write the full event log events.csv")
     p.add_argument("--quiet", action="store_true", help="no progress bar or progress lines on stderr")
@@ -248,7 +387,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = parser.parse_args(argv)
+    try:
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # name the subcommand whose arguments they are, not the top-level usage
+            print(f"rsopt: error: {args.command}: unrecognized arguments: {' '.join(extra)} "
+                  f"(see `rsopt {args.command} --help`)", file=sys.stderr)
+            return 2
+    except SystemExit as exc:  # --help (0) or a usage error (2), already printed in one line
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     args.argv = argv
     try:
         return int(args.func(args))
@@ -261,6 +407,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rsopt: interrupted", file=sys.stderr)
         return 130
+    except RunStopped as exc:  # SIGTERM before the simulation began or after it: nothing half-written
+        print(f"rsopt: stopped ({exc.reason})", file=sys.stderr)
+        return 143
     except BrokenPipeError:  # the reader of our output went away (`rsopt ... | head`): not an error of ours
         sys.stderr.close()
         return 0

@@ -23,6 +23,14 @@ from rsopt.network import RoadNetwork
 from rsopt.simulator import Monitor, RunResult, StopRule, simulate
 
 ENGINE_GROUP = "rsopt.engines"
+#: Bounds of the run options: far beyond any experiment of the paper, and small enough that a typo
+#: (``--rate 1e6``) is refused at once instead of running for hours.
+MAX_VEHICLES = 10_000
+MAX_CAPACITY = 100
+MAX_RATE_PER_MIN = 600.0
+MAX_END_TIME_S = 7 * 86400.0
+MAX_DELIVERIES = 1_000_000
+
 VERSIONED = ("rsopt", "numpy", "scipy", "pandas", "networkx", "cvxpy", "highspy", "sumolib", "eclipse-sumo")
 
 
@@ -62,18 +70,41 @@ class RunOptions:
     engine_options: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
+        for flag, whole in (("--vehicles", self.vehicles), ("--capacity", self.capacity),
+                            ("--deliveries", self.deliveries)):
+            if whole is not None and (isinstance(whole, bool) or not isinstance(whole, int)):
+                raise InputError(f"{flag} {whole!r} is not a whole number")
+        for flag, value in (("--rate", self.rate_per_min), ("--end-time", self.end_time_s),
+                            ("--warmup", self.warmup_s), ("--speed-factor-sigma", self.speed_factor_sigma)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise InputError(f"{flag} {value!r} is not a number")
+        if not isinstance(self.check, bool):
+            raise InputError(f"check {self.check!r} is not true or false")
         if self.vehicles is not None and self.vehicles < 1:
             raise InputError(f"--vehicles {self.vehicles}: an impossible fleet (at least one vehicle is needed)")
+        if self.vehicles is not None and self.vehicles > MAX_VEHICLES:
+            raise InputError(f"--vehicles {self.vehicles} is more than {MAX_VEHICLES} vehicles")
         if self.capacity is not None and self.capacity < 1:
             raise InputError(f"--capacity {self.capacity} is not >= 1")
+        if self.capacity is not None and self.capacity > MAX_CAPACITY:
+            raise InputError(f"--capacity {self.capacity} is more than {MAX_CAPACITY} seats per vehicle")
         if self.rate_per_min is not None and not (math.isfinite(self.rate_per_min) and self.rate_per_min > 0):
             raise InputError(f"--rate {self.rate_per_min} is not a positive number of requests per minute")
+        if self.rate_per_min is not None and self.rate_per_min > MAX_RATE_PER_MIN:
+            raise InputError(f"--rate {self.rate_per_min:g} is more than {MAX_RATE_PER_MIN:g} requests per minute "
+                             "(the shipped instances have 3-15/min)")
         if self.end_time_s is not None and not (math.isfinite(self.end_time_s) and self.end_time_s > 0):
             raise InputError(f"--end-time {self.end_time_s} is not a positive number of seconds")
+        if self.end_time_s is not None and self.end_time_s > MAX_END_TIME_S:
+            raise InputError(f"--end-time {self.end_time_s:g} s is more than {MAX_END_TIME_S:g} s (7 days)")
         if self.deliveries is not None and self.deliveries < 1:
             raise InputError(f"--deliveries {self.deliveries} is not >= 1")
+        if self.deliveries is not None and self.deliveries > MAX_DELIVERIES:
+            raise InputError(f"--deliveries {self.deliveries} is more than {MAX_DELIVERIES}")
         if self.warmup_s is not None and not (math.isfinite(self.warmup_s) and self.warmup_s >= 0):
             raise InputError(f"--warmup {self.warmup_s} is not a number of seconds >= 0")
+        if self.warmup_s is not None and self.warmup_s > MAX_END_TIME_S:
+            raise InputError(f"--warmup {self.warmup_s:g} s is more than {MAX_END_TIME_S:g} s (7 days)")
         if self.end_time_s is not None and self.warmup_s is not None and self.warmup_s >= self.end_time_s:
             raise InputError(f"--warmup {self.warmup_s:g} s is not before --end-time {self.end_time_s:g} s")
         if not (math.isfinite(self.speed_factor_sigma) and self.speed_factor_sigma >= 0):
@@ -83,6 +114,10 @@ class RunOptions:
 def stop_rule(instance: InstanceLike, opts: RunOptions) -> StopRule:
     """The instance's stop rule with the options' overrides (an explicit end time wins over deliveries)."""
     warmup = instance.warmup_s if opts.warmup_s is None else opts.warmup_s
+    if opts.warmup_s is None and opts.end_time_s is not None and warmup >= opts.end_time_s:
+        # The instance's warm-up is not shortened behind the user's back: it changes what is measured.
+        raise InputError(f"--end-time {opts.end_time_s:g} s ends within {instance.name}'s {warmup:g} s warm-up: "
+                         f"use a later --end-time or also pass --warmup (e.g. --warmup 0)")
     if opts.end_time_s is not None or opts.deliveries is not None:
         return StopRule(end_time=opts.end_time_s, deliveries=opts.deliveries, warmup=warmup)
     return StopRule(end_time=instance.end_time_s, deliveries=instance.deliveries, warmup=warmup)
@@ -194,14 +229,41 @@ def _atomic_write(path: Path, text: str) -> None:
         raise
 
 
-def prepare_out(out: Path) -> None:
-    """Create the output folder and check it is writable, before any simulation time is spent."""
+def check_out(out: Path, *, force: bool = False) -> None:
+    """Check, without creating anything, that ``out`` can take a run's files.
+
+    A folder that holds a finished run (``summary.json``) is refused unless ``force`` is given.
+    """
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {str(out)!r}: cannot write there (a file, not a folder)")
+    if (out / "summary.json").exists() and not force:
+        raise InputError(f"--out {str(out)!r} holds a run already (summary.json): add --force to replace it, "
+                         "or give another folder")
+    parent = out
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InputError(f"--out {str(out)!r}: cannot write there ({str(parent)!r} is a file)")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"--out {str(out)!r}: cannot write there ({str(parent)!r} is not writable)")
+
+
+def prepare_out(out: Path) -> Path | None:
+    """Create the output folder and check it is writable, before any simulation time is spent.
+
+    Returns the outermost folder this call created (to remove if the command then fails), or ``None``.
+    """
+    created = None
+    top = out
+    while not top.exists():
+        created, top = top, top.parent
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = tempfile.NamedTemporaryFile(dir=out, prefix=".rsopt-probe-")
         probe.close()
     except OSError as exc:
         raise InputError(f"--out {str(out)!r}: cannot write there ({exc.strerror})") from None
+    return created
 
 
 def write_run(

@@ -142,6 +142,13 @@ def _pct(x: list[float], q: float) -> float | None:
 def cmd_crosscheck(args: argparse.Namespace) -> int:
     import instances
 
+    # Every option is checked before the first run: a bad one is refused in a moment, not after minutes.
+    if args.cases < 1:
+        raise InputError(f"--cases {args.cases} is not >= 1")
+    if args.vehicles is not None and args.vehicles < 1:
+        raise InputError(f"--vehicles {args.vehicles}: an impossible fleet (at least one vehicle is needed)")
+    if args.save_max_joint < 1:
+        raise InputError(f"--save-max-joint {args.save_max_joint} is not >= 1")
     inst = instances.get(args.instance)
     params = crosscheck_params(args.preset, args.params)
     save = _save_path(args.save) if args.save else None
