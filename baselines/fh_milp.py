@@ -19,6 +19,7 @@ outside an epoch the drop is inserted by cheapest insertion, as in GH.
 from __future__ import annotations
 
 import itertools
+import logging
 import math
 import time as _time
 from collections.abc import Mapping, Sequence
@@ -37,6 +38,8 @@ from rsopt.params import as_dict, configure
 from solvers.subproblem import SolveStatus
 
 start_highs_quietly()
+
+log = logging.getLogger(__name__)
 
 #: cvxpy's statuses mapped to the project's own, at the one point where they enter.
 _STATUS = {
@@ -346,12 +349,22 @@ class FixedHorizonMilpPolicy:
         start = _time.perf_counter()
         columns = build_columns(state, plans, obj, self.config)
         build_s = _time.perf_counter() - start
-        choice = solve_columns(columns, mip_gap=self.config.mip_gap)
+        self._next_epoch = round_time(t + self.config.period)
+        try:
+            choice = solve_columns(columns, mip_gap=self.config.mip_gap)
+        except Exception as exc:  # noqa: BLE001 - a failed solve (status, crash, no HiGHS) is counted, not fatal
+            # The safe decision: every vehicle keeps its plan (drops of new riders inserted); the
+            # passengers still waiting are offered again at the next epoch.
+            fault = f"HiGHS solve failed ({type(exc).__name__}: {(str(exc).strip() or '-').splitlines()[0][:200]})"
+            log.warning("fh-milp at t=%g: %s; every vehicle keeps its current plan", t, fault)
+            controls = {j: p for j, p in plans.items() if p != state.vehicles[j].plan}
+            return Decision(controls=controls, wake_at=self._next_epoch, kind="periodic",
+                            stats={"columns_built": len(columns), "build_s": build_s, "waiting": len(state.waiting),
+                                   "drops_inserted": drops, "fallback": "keep", "fault": fault})
         new_plans = {j: drop_list(p) for j, p in plans.items()}
         for k in choice.chosen:
             new_plans[int(columns.vehicle[k])] = columns.plans[k]
         controls = {j: p for j, p in new_plans.items() if p != state.vehicles[j].plan}
-        self._next_epoch = round_time(t + self.config.period)
         stats: dict[str, Any] = {
             "columns": choice.columns,
             "columns_built": len(columns),

@@ -181,7 +181,7 @@ def _demand_lines(instance: Any, opts: Any) -> list[str]:
     if replay and opts.rate_per_min is None:
         span, rate = float(replay["span_s"]), float(replay["measured_rate_per_min"])
         if span > 86400.0:
-            lines.append(f"the trips span {span / 86400.0:.1f} days, replayed literally at {rate:.2f}/min: cut the "
+            lines.append(f"the trips span {span / 86400.0:.1f} days, replayed literally at {rate:.3g}/min: cut the "
                          "file to a window (a few hours), or pass --rate to resample the trips' pairs")
     elif opts.rate_per_min is not None:
         pairs = getattr(instance.demand_model, "pairs", None)
@@ -191,7 +191,7 @@ def _demand_lines(instance: Any, opts: Any) -> list[str]:
             real = None
         if real and not 0.1 <= opts.rate_per_min / real <= 10.0:
             lines.append(f"--rate {opts.rate_per_min:g}/min is {opts.rate_per_min / real:.3g} times the trips' "
-                         f"real rate ({real:.2f}/min)")
+                         f"real rate ({real:.3g}/min)")
     return lines
 
 
@@ -205,7 +205,7 @@ def _settings_line(instance: Any, opts: Any, stop: Any, args: argparse.Namespace
         rule += f" or at {stop.end_time:g} s" if stop.end_time is not None else ""
     else:
         rule = f"stop at {stop.end_time:g} s"
-    return (f"{args.method} on {instance.name}: {vehicles} vehicles x {capacity} seats, {rate:.2f} requests/min, "
+    return (f"{args.method} on {instance.name}: {vehicles} vehicles x {capacity} seats, {rate:.3g} requests/min, "
             f"warm-up {stop.warmup:g} s, {rule}, seed {args.seed}, omega {args.omega:g}, engine {opts.engine}")
 
 

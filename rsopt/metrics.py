@@ -110,6 +110,7 @@ def summarize(result: RunResult, passengers: pd.DataFrame | None = None) -> dict
     d = result.decisions
     wall = d["wall_s"].to_numpy(dtype=float) if len(d) else np.zeros(0)
     n_events = int((result.events["event"] != "end").sum())
+    fallbacks = int(d["fallback"].notna().sum()) if "fallback" in d.columns else 0
     return {
         "policy": result.policy,
         "seed": result.seed,
@@ -139,7 +140,8 @@ def summarize(result: RunResult, passengers: pd.DataFrame | None = None) -> dict
         },
         "decisions": int(len(d)),
         "events": n_events,
-        "notes": list(result.notes),
+        "fallbacks": fallbacks,
+        "notes": list(result.notes) + ([_fallback_note(d)] if fallbacks else []),
         "wall": {
             "run_s": result.wall_s,
             "decision_total_s": float(wall.sum()),
@@ -171,3 +173,12 @@ def _ride_occupancy(result: RunResult, measured: pd.DataFrame) -> float | None:
         hi = np.clip(edges[1:], a, b)
         vals.append(float(((hi - lo) * load).sum() / (b - a)))
     return float(np.mean(vals)) if vals else None
+
+
+def _fallback_note(d: pd.DataFrame) -> str:
+    """One line on the decisions a solver fault changed (their ``fallback`` and ``fault`` columns)."""
+    kinds = d["fallback"].dropna().value_counts()
+    how = ", ".join(f"{n} {'kept the current targets' if k == 'keep' else f'decided by the {k} solver'}"
+                    for k, n in kinds.items())
+    first = d.loc[d["fallback"].notna(), "fault"].iloc[0] if "fault" in d.columns else ""
+    return f"{int(kinds.sum())} solver faults survived ({how}); the first: {first} (decisions.csv: fallback, fault)"

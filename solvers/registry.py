@@ -12,6 +12,10 @@ def load_solvers() -> dict[str, Callable[[], SubproblemSolver]]:
     # Imported for their registration side effect; importing twice is a no-op.
     import solvers.assignment  # noqa: F401
     import solvers.enumeration  # noqa: F401
-    import solvers.milp  # noqa: F401
+
+    try:
+        import solvers.milp  # noqa: F401
+    except ImportError:  # cvxpy or highspy missing: the MILP is not registered (RHC falls back, solvers.rhc)
+        pass
 
     return SOLVERS

@@ -15,6 +15,7 @@ decisions (the tests check it with ``lexmin``). Overrides apply on top of the pr
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -27,7 +28,12 @@ from rsopt.model import IDLE, Decision, Event, EventKind, Objective, Plan, RunSe
 from rsopt.params import as_dict, configure
 from solvers.rhc_build import build_subproblem, make_context, threshold_rule, wake_horizon
 from solvers.rhc_params import CHOSEN, PAPER, RHCParams
-from solvers.subproblem import SolveStatus, SubproblemSolver
+from solvers.subproblem import Solution, SolveStatus, SubproblemSolver
+
+log = logging.getLogger(__name__)
+
+#: The solver a failed solve falls back to: the exact assignment path, which takes the same decisions.
+FALLBACK_SOLVER = "fast"
 
 #: Method name of each solver name.
 METHOD_NAMES = {"enum": "rhc-enum", "milp": "rhc-milp", "fast": "rhc"}
@@ -73,6 +79,7 @@ class RHCPolicy:
         if name is not None:
             self.name = name
         self._solver: SubproblemSolver | None = self._given
+        self._fallback: SubproblemSolver | None = None
         self._objective: Objective | None = None
         self._pending_wake = math.inf  # the κ last asked for (the simulator keeps only the latest)
 
@@ -93,10 +100,44 @@ class RHCPolicy:
         factories = _registered_solvers()
         factory = factories.get(self._solver_name)
         if factory is None:
+            if self._solver_name in OPTIONAL_SOLVERS:  # registered only when its packages import
+                return _Unavailable(self._solver_name, OPTIONAL_SOLVERS[self._solver_name])
             raise InputError(f"RHC solver {self._solver_name!r} unknown; known: {', '.join(sorted(factories))}")
         if self._solver_name == "enum":
             return factory(limit=self.params.enum_limit)
         return factory()
+
+    def _solve(self, sp: Any, t: float) -> tuple[Solution | None, dict[str, Any]]:
+        """Solve ``sp``; on a solver fault, log it and solve with :data:`FALLBACK_SOLVER` instead.
+
+        Returns the solution (``None`` when the fallback failed too: keep the current targets) and the
+        stats that record a fault (``fallback``: ``fast`` or ``keep``, and the ``fault``).
+        """
+        assert self._solver is not None
+        try:
+            sol = self._solver.solve(sp, lexmin=self.params.lexmin)
+            if sol.status is SolveStatus.OPTIMAL:
+                return sol, {}
+            fault = f"solver {self._solver_name!r} returned {sol.status.value}"
+        except InputError:  # a refusal the user asked for (rhc-enum over enum_limit): not a fault
+            raise
+        except Exception as exc:  # noqa: BLE001 - a solver crash must not end the run: it is counted
+            fault = f"solver {self._solver_name!r} failed ({type(exc).__name__}: {_first_line(exc)})"
+        if self._solver_name != FALLBACK_SOLVER or self._given is not None:
+            try:
+                if self._fallback is None:
+                    self._fallback = _registered_solvers()[FALLBACK_SOLVER]()
+                sol = self._fallback.solve(sp, lexmin=self.params.lexmin)
+                if sol.status is SolveStatus.OPTIMAL:
+                    log.warning("%s at t=%g: %s; decided with the %r solver instead", self.name, t, fault,
+                                FALLBACK_SOLVER)
+                    return sol, {"fallback": FALLBACK_SOLVER, "fault": fault}
+            except InputError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - see above
+                fault += f"; {FALLBACK_SOLVER!r} failed too ({type(exc).__name__}: {_first_line(exc)})"
+        log.warning("%s at t=%g: %s; every vehicle keeps its current target", self.name, t, fault)
+        return None, {"fallback": "keep", "fault": fault}
 
     def decide(self, state: StateView, events: Sequence[Event]) -> Decision | None:
         """Threshold rule for a batch of requests only (while a κ is pending); else the full solve."""
@@ -133,12 +174,14 @@ class RHCPolicy:
         t0 = time.perf_counter()
         sp, info = build_subproblem(state, self.params, objective)
         t1 = time.perf_counter()
-        sol = self._solver.solve(sp, lexmin=self.params.lexmin)
+        sol, fault = self._solve(sp, state.time)
         t2 = time.perf_counter()
-        if sol.status is not SolveStatus.OPTIMAL:
-            raise PolicyError(
-                f"policy {self.name!r}: solver {self._solver_name!r} returned {sol.status.value} at t={state.time}"
-            )
+        if sol is None:
+            # Keep every current target and come back at the horizon, as after any full solve.
+            self._pending_wake = wake_time(state.time, info.H)
+            stats = dict(sp.describe()) | fault | {"H_k": info.H, "build_s": t1 - t0, "solve_s": t2 - t1,
+                                                   "solver": self._solver_name, "trigger": trigger}
+            return Decision({}, wake_at=self._pending_wake, kind="full", stats=stats)
         controls: dict[int, Plan] = {}
         moving = np.asarray(sol.choice) >= 0
         for k, j in enumerate(sp.vehicles):
@@ -166,8 +209,28 @@ class RHCPolicy:
                 "trigger": trigger,
             }
         )
+        stats.update(fault)
         self._pending_wake = wake_time(state.time, wake_h)
         return Decision(controls, wake_at=self._pending_wake, kind="full", stats=stats)
+
+
+#: Solvers whose packages are optional, and the packages.
+OPTIONAL_SOLVERS = {"milp": "cvxpy and highspy"}
+
+
+class _Unavailable:
+    """Stands in for a solver whose packages are not installed: every solve is a fault (and falls back)."""
+
+    def __init__(self, name: str, packages: str) -> None:
+        self.name, self.packages = name, packages
+
+    def solve(self, problem: Any, *, lexmin: bool = False) -> Solution:
+        raise ImportError(f"the {self.name} solver needs {self.packages}, not installed")
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0][:200] if text else ""
 
 
 def wake_time(t: float, H: float) -> float:
