@@ -156,6 +156,8 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
     """Per setting: histograms of measured waiting and travel times per method, and the paired ratios."""
     import matplotlib
 
+    from rsopt.runner import atomic_path
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -182,7 +184,8 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
             fig.suptitle(str(setting), fontsize=9)
             fig.tight_layout()
             path = fig_dir / f"{s}-times.png"
-            fig.savefig(path, dpi=110)
+            with atomic_path(path) as tmp:  # a killed sweep leaves no half-written figure
+                fig.savefig(tmp, dpi=110, format="png")
             plt.close(fig)
             written.append(path)
         r = ratios[ratios["setting"] == setting] if len(ratios) else ratios
@@ -205,7 +208,8 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
             ax.set_title(str(setting), fontsize=9)
             fig.tight_layout()
             path = fig_dir / f"{s}-ratios.png"
-            fig.savefig(path, dpi=110)
+            with atomic_path(path) as tmp:  # a killed sweep leaves no half-written figure
+                fig.savefig(tmp, dpi=110, format="png")
             plt.close(fig)
             written.append(path)
     return written

@@ -7,7 +7,8 @@ import math
 import os
 import platform
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from importlib.metadata import PackageNotFoundError, entry_points, version
 from pathlib import Path
@@ -246,6 +247,23 @@ def check_out(out: Path, *, force: bool = False) -> None:
         raise InputError(f"--out {str(out)!r}: cannot write there ({str(parent)!r} is a file)")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise InputError(f"--out {str(out)!r}: cannot write there ({str(parent)!r} is not writable)")
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary name next to ``path`` for a writer that needs a file name (figures, ``.npz``).
+
+    The file becomes ``path`` by a rename when the block ends without an error, so that a crash or a
+    SIGKILL leaves either the old file or the new one, never half of one.
+    """
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
 
 
 def prepare_out(out: Path) -> Path | None:

@@ -218,7 +218,10 @@ def save_cases(path: str | Path, problems: Sequence[Subproblem]) -> None:
     for name in _FIELDS:
         parts = [getattr(p, name) for p in problems]
         arrays[name] = np.concatenate(parts) if parts else np.zeros(0)
-    np.savez_compressed(path, allow_pickle=False, **arrays)
+    from rsopt.runner import atomic_path
+
+    with atomic_path(Path(path)) as tmp, open(tmp, "wb") as fh:  # never half a file (SIGKILL)
+        np.savez_compressed(fh, allow_pickle=False, **arrays)
 
 
 def load_cases(path: str | Path) -> list[Subproblem]:

@@ -148,3 +148,37 @@ def test_compare_passengers_do_not_depend_on_workers(tmp_path: Path, capsys: pyt
         tables.append((out / "passengers.csv").read_bytes())
     capsys.readouterr()
     assert tables[0] == tables[1]
+
+
+def test_atomic_path_keeps_the_old_file_when_the_writer_fails(tmp_path: Path) -> None:
+    """A writer that dies half-way through leaves the old file and no temporary file."""
+    from rsopt.runner import atomic_path
+
+    target = tmp_path / "fig.png"
+    target.write_bytes(b"old")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_bytes(b"half")
+        raise RuntimeError("killed")
+    assert target.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["fig.png"]
+    with atomic_path(target) as tmp:
+        tmp.write_bytes(b"new")
+    assert target.read_bytes() == b"new" and [p.name for p in tmp_path.iterdir()] == ["fig.png"]
+
+
+def test_sigkill_mid_run_leaves_no_partial_file(tmp_path: Path) -> None:
+    """SIGKILL during a run leaves no run file and no temporary file (files are written whole, at the end)."""
+    out = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, "-m", "rsopt.cli", "run", "--instance", "grid-11", "--method",
+                             "nearest", "--end-time", "500000", "--quiet", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not out.is_dir() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        proc.kill()
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert list(out.iterdir()) == []
