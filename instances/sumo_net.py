@@ -136,7 +136,7 @@ def read_sumo_network(
     nodes = net.getNodes()
     edges = net.getEdges(withInternal=False)
     if not nodes or not edges:
-        raise InputError(f"network file {str(path)!r}: no junctions or no edges")
+        raise InputError(f"network file {str(path)!r}: no junctions or no edges (not a SUMO <net> file?)")
 
     node_ids = [nd.getID() for nd in nodes]
     index = {nid: i for i, nid in enumerate(node_ids)}

@@ -582,7 +582,7 @@ def load_experiment(path: str | Path) -> Experiment:
         raise InputError(f"{where}: 'engine' is not a name")
     try:
         options = RunOptions(**opts, engine=engine)
-    except TypeError as exc:
+    except (TypeError, InputError) as exc:
         raise InputError(f"{where} [options]: {exc}") from None
     methods = doc["methods"]
     if not isinstance(methods, list) or not methods or not all(isinstance(m, dict) for m in methods):
