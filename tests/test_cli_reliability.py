@@ -126,15 +126,17 @@ def test_a_signal_writes_a_valid_partial_run(sig: signal.Signals, code: int, rea
 
 def test_same_seed_same_passengers_across_hash_seeds(tmp_path: Path) -> None:
     """gh and rhc give byte-identical passengers.csv under two PYTHONHASHSEED values."""
+    script = ("import sys; from rsopt.cli import main\n"
+              "for m in ('gh', 'rhc'):\n"
+              "    assert main(['run', '--instance', 'grid-11', '--method', m, '--deliveries', '5', '--warmup', '0',"
+              " '--seed', '3', '--quiet', '--out', sys.argv[1] + '/' + m]) == 0\n")
+    for hash_seed in ("0", "4242"):
+        proc = subprocess.run([sys.executable, "-c", script, str(tmp_path / hash_seed)], capture_output=True,
+                              text=True, timeout=120, env={**os.environ, "PYTHONHASHSEED": hash_seed}, check=False)
+        assert proc.returncode == 0, proc.stderr
     for method in ("gh", "rhc"):
-        digests = set()
-        for hash_seed in ("0", "4242"):
-            out = tmp_path / f"{method}-{hash_seed}"
-            proc = _cli("run", "--instance", "grid-11", "--method", method, "--deliveries", "5", "--seed", "3",
-                        "--quiet", "--out", str(out), env={"PYTHONHASHSEED": hash_seed})
-            assert proc.returncode == 0, proc.stderr
-            digests.add(hashlib.sha256((out / "passengers.csv").read_bytes()).hexdigest())
-        assert len(digests) == 1, method
+        a, b = ((tmp_path / h / method / "passengers.csv").read_bytes() for h in ("0", "4242"))
+        assert a == b, method
 
 
 def test_compare_passengers_do_not_depend_on_workers(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
