@@ -315,6 +315,7 @@ class FixedHorizonMilpPolicy:
         self.config = config if config is not None else FixedHorizonConfig()
         self._objective: Objective | None = None
         self._next_epoch: float | None = None
+        self._faults = 0
 
     @property
     def parameters(self) -> dict[str, Any]:
@@ -324,6 +325,7 @@ class FixedHorizonMilpPolicy:
     def start(self, setup: RunSetup) -> None:
         self._objective = setup.objective
         self._next_epoch = None
+        self._faults = 0
 
     def _is_epoch(self, t: float) -> bool:
         return self._next_epoch is None or t >= self._next_epoch - 1e-6
@@ -356,7 +358,9 @@ class FixedHorizonMilpPolicy:
             # The safe decision: every vehicle keeps its plan (drops of new riders inserted); the
             # passengers still waiting are offered again at the next epoch.
             fault = f"HiGHS solve failed ({type(exc).__name__}: {(str(exc).strip() or '-').splitlines()[0][:200]})"
-            log.warning("fh-milp at t=%g: %s; every vehicle keeps its current plan", t, fault)
+            self._faults += 1  # the first is a warning, the rest are counted in the summary
+            log.log(logging.WARNING if self._faults == 1 else logging.INFO,
+                    "fh-milp at t=%g: %s; every vehicle keeps its current plan", t, fault)
             controls = {j: p for j, p in plans.items() if p != state.vehicles[j].plan}
             return Decision(controls=controls, wake_at=self._next_epoch, kind="periodic",
                             stats={"columns_built": len(columns), "build_s": build_s, "waiting": len(state.waiting),

@@ -80,6 +80,7 @@ class RHCPolicy:
             self.name = name
         self._solver: SubproblemSolver | None = self._given
         self._fallback: SubproblemSolver | None = None
+        self._faults = 0
         self._objective: Objective | None = None
         self._pending_wake = math.inf  # the κ last asked for (the simulator keeps only the latest)
 
@@ -93,6 +94,7 @@ class RHCPolicy:
         """Read the run's objective, check ``D`` on its network, and build the solver."""
         self._objective = setup.objective
         self._pending_wake = math.inf
+        self._faults = 0
         self.params.distance_scale(setup.network)
         self._solver = self._given if self._given is not None else self._make_solver()
 
@@ -118,7 +120,8 @@ class RHCPolicy:
             sol = self._solver.solve(sp, lexmin=self.params.lexmin)
             if sol.status is SolveStatus.OPTIMAL:
                 return sol, {}
-            fault = f"solver {self._solver_name!r} returned {sol.status.value}"
+            native = sol.stats.get("cvxpy_status") if isinstance(sol.stats, dict) else None
+            fault = f"solver {self._solver_name!r} returned {sol.status.value}" + (f" ({native})" if native else "")
         except InputError:  # a refusal the user asked for (rhc-enum over enum_limit): not a fault
             raise
         except Exception as exc:  # noqa: BLE001 - a solver crash must not end the run: it is counted
@@ -129,15 +132,21 @@ class RHCPolicy:
                     self._fallback = _registered_solvers()[FALLBACK_SOLVER]()
                 sol = self._fallback.solve(sp, lexmin=self.params.lexmin)
                 if sol.status is SolveStatus.OPTIMAL:
-                    log.warning("%s at t=%g: %s; decided with the %r solver instead", self.name, t, fault,
-                                FALLBACK_SOLVER)
+                    self._log_fault("%s at t=%g: %s; decided with the %r solver instead", self.name, t, fault,
+                                    FALLBACK_SOLVER)
                     return sol, {"fallback": FALLBACK_SOLVER, "fault": fault}
             except InputError:
                 raise
             except Exception as exc:  # noqa: BLE001 - see above
                 fault += f"; {FALLBACK_SOLVER!r} failed too ({type(exc).__name__}: {_first_line(exc)})"
-        log.warning("%s at t=%g: %s; every vehicle keeps its current target", self.name, t, fault)
+        self._log_fault("%s at t=%g: %s; every vehicle keeps its current target", self.name, t, fault)
         return None, {"fallback": "keep", "fault": fault}
+
+    def _log_fault(self, message: str, *args: Any) -> None:
+        # The first fault of a run is a warning; the others are counted in the run summary and logged
+        # at INFO, so that a solver that always fails does not flood stderr.
+        self._faults += 1
+        log.log(logging.WARNING if self._faults == 1 else logging.INFO, message, *args)
 
     def decide(self, state: StateView, events: Sequence[Event]) -> Decision | None:
         """Threshold rule for a batch of requests only (while a κ is pending); else the full solve."""

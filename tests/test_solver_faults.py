@@ -77,6 +77,17 @@ def test_rhc_falls_back_to_the_exact_assignment_path(status: SolveStatus, exc: E
     assert any("solver faults survived" in n for n in s["notes"])
 
 
+@pytest.mark.filterwarnings("ignore:Solution may be inaccurate")
+def test_a_highs_time_limit_falls_back(reference: RunResult) -> None:
+    """rhc-milp with a HiGHS time limit too short to solve anything: every full solve falls back, same outcomes."""
+    from solvers.milp import CvxpyMilpSolver
+
+    res = _run(RHCPolicy(CHOSEN, solver=CvxpyMilpSolver(time_limit=1e-9), name="rhc-milp"))
+    pd.testing.assert_frame_equal(_outcomes(res), _outcomes(reference))
+    faults = res.decisions["fault"].dropna()
+    assert len(faults) > 0 and faults.str.startswith("solver 'milp' returned error").all()
+
+
 def test_rhc_keeps_current_targets_when_the_fallback_fails_too(monkeypatch: pytest.MonkeyPatch) -> None:
     """When the fallback also fails the vehicles keep their targets, and the run still goes on to its end."""
     import solvers.rhc
