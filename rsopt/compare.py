@@ -40,7 +40,7 @@ RUN_COLUMNS = [
     "instance", "engine", "method", "variant", "seed", "omega", "vehicles", "capacity", "rate_per_min",
     "requests", "served", "measured", "mean_wait_min", "mean_travel_min", "p95_wait_min", "p95_travel_min",
     "mean_detour", "occupancy", "weighted_sum", "waiting_at_end", "onboard_at_end", "empty_km", "total_km",
-    "decisions", "decision_ms_median", "decision_ms_p95", "decision_ms_max", "wall_s", "status",
+    "decisions", "fallbacks", "decision_ms_median", "decision_ms_p95", "decision_ms_max", "wall_s", "status",
     "end_reason", "setting", "key",
 ]
 #: Columns that hold wall-clock measurements; everything else is a function of the inputs and the seed.
@@ -293,6 +293,7 @@ def _row(spec: RunSpec, s: dict[str, Any] | None, error: str | None, wall: float
         p95_travel_min=s["Y_min"]["p95"], mean_detour=s["detour_mean"], occupancy=occ, weighted_sum=s["WS"],
         waiting_at_end=s["waiting_at_end"], onboard_at_end=s["onboard_at_end"],
         empty_km=s["distance_km"]["empty"], total_km=s["distance_km"]["total"], decisions=s["decisions"],
+        fallbacks=s.get("fallbacks", 0),
         decision_ms_median=s["wall"]["decision_median_ms"], decision_ms_p95=s["wall"]["decision_p95_ms"],
         decision_ms_max=s["wall"]["decision_max_ms"], end_reason=s["end_reason"],
     )
