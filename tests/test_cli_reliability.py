@@ -184,3 +184,17 @@ def test_sigkill_mid_run_leaves_no_partial_file(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
     assert list(out.iterdir()) == []
+
+
+def test_the_sumo_engine_repeats_byte_for_byte(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Two `rsopt run --engine sumo` runs with the same seed write the same passengers.csv."""
+    pytest.importorskip("libsumo")
+    tables = []
+    for k in range(2):
+        out = tmp_path / f"s{k}"
+        code = main(["run", "--engine", "sumo", "--instance", "grid-11", "--method", "gh", "--vehicles", "3",
+                     "--end-time", "600", "--warmup", "0", "--quiet", "--out", str(out)])
+        assert code == 0
+        tables.append((out / "passengers.csv").read_bytes())
+    capsys.readouterr()
+    assert tables[0] == tables[1] and tables[0].count(b"\n") > 10
