@@ -14,7 +14,9 @@ import shlex
 import shutil
 import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import replace
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -128,7 +130,11 @@ _SIGTERM_REASON = "SIGTERM"
 
 
 class _Sigterm:
-    """SIGTERM during a run: stop the simulation with a partial run, as Ctrl-C does (exit code 143)."""
+    """SIGTERM during a run: stop the simulation with a partial run, as Ctrl-C does (exit code 143).
+
+    ``raising()`` turns the signal into :class:`RunStopped` (the simulator keeps what it simulated);
+    ``deferred()`` only records it, so that the run files being written are written whole.
+    """
 
     def __init__(self) -> None:
         self.received = False
@@ -139,31 +145,24 @@ class _Sigterm:
         if not self._defer:
             raise RunStopped(_SIGTERM_REASON)
 
-    def _install(self, defer: bool) -> Any:
-        from contextlib import contextmanager
+    @contextmanager
+    def _installed(self, defer: bool) -> Iterator[None]:
+        if threading.current_thread() is not threading.main_thread():  # signals reach the main thread only
+            yield
+            return
+        old = signal.getsignal(signal.SIGTERM)
+        self._defer = defer
+        signal.signal(signal.SIGTERM, self._handle)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGTERM, old)
 
-        @contextmanager
-        def ctx() -> Any:
-            import threading
+    def raising(self) -> AbstractContextManager[None]:
+        return self._installed(defer=False)
 
-            if threading.current_thread() is not threading.main_thread():
-                yield
-                return
-            old = signal.getsignal(signal.SIGTERM)
-            self._defer = defer
-            signal.signal(signal.SIGTERM, self._handle)
-            try:
-                yield
-            finally:
-                signal.signal(signal.SIGTERM, old)
-
-        return ctx()
-
-    def raising(self) -> Any:
-        return self._install(defer=False)
-
-    def deferred(self) -> Any:
-        return self._install(defer=True)
+    def deferred(self) -> AbstractContextManager[None]:
+        return self._installed(defer=True)
 
 
 def _demand_lines(instance: Any, opts: Any) -> list[str]:
