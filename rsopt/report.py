@@ -19,6 +19,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from rsopt.runner import atomic_path
+
 
 def t_interval(x: Sequence[float] | np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
     """Mean of ``x`` and its two-sided Student-t interval (``nan`` bounds for fewer than two values)."""
@@ -216,7 +218,8 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
 
 def _save(plt: Any, fig: Any, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:  # a killed sweep leaves no half-written figure
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return path
 
