@@ -10,6 +10,7 @@ and ratios are what is checked.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -66,10 +67,11 @@ def settings(quick: bool) -> dict[str, Setting]:
                                RunOptions(vehicles=38, rate_per_min=1000 / 72, deliveries=900, warmup_s=0.0),
                                "NYC midtown, 1000 requests in about 1.2 h (13.9/min), 38 vehicles, 900 delivered"),
     }
-    if quick:
-        s["NYC-8"] = replace(s["NYC-8"], options=replace(s["NYC-8"].options, deliveries=30))
-        s["NYC-28"] = replace(s["NYC-28"], options=replace(s["NYC-28"].options, deliveries=40))
-        s["NYC-38"] = replace(s["NYC-38"], options=replace(s["NYC-38"].options, deliveries=40))
+    if quick:  # shorter NYC runs; the descriptions say so
+        for name, n in (("NYC-8", 30), ("NYC-28", 40), ("NYC-38", 40)):
+            st = s[name]
+            s[name] = replace(st, options=replace(st.options, deliveries=n),
+                              about=re.sub(r"\d+ measured$", f"{n} measured (quick)", st.about))
         s["NYC-38-1000"] = replace(s["NYC-38-1000"],
                                    options=replace(s["NYC-38-1000"].options, deliveries=120),
                                    about="NYC midtown, 13.9/min, 38 vehicles, 120 delivered (quick)")
