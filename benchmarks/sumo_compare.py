@@ -1,9 +1,9 @@
 """Methods under both engines on one instance: W, Y, and Y against free-flow and simulated solo rides.
 
 Usage: ``python benchmarks/sumo_compare.py --instance nyc-10x10 --methods rhc,gh,sumo-greedyClosest
---seeds 1-3`` (stands in for ``rsopt compare --engine sumo`` until that command exists on this branch).
-Prints one markdown row per method and engine, means over the seeds. SUMO's own dispatchers run
-only under the sumo engine.
+--seeds 1-3``. Prints one markdown row per method and engine, means over the seeds, with the column
+``rsopt compare`` does not have: each ride against a simulated solo ride in SUMO. SUMO's own
+dispatchers run only under the sumo engine.
 """
 
 from __future__ import annotations
