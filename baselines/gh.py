@@ -21,7 +21,14 @@ from typing import Any
 
 import numpy as np
 
-from baselines.insertion import cheapest_insertion, first_minimum, insert_drop, missing_drops, stop_table
+from baselines.insertion import (
+    cheapest_insertion,
+    first_minimum,
+    insert_drop,
+    missing_drops,
+    stop_table,
+    tolerance,
+)
 from rsopt.errors import InputError
 from rsopt.model import Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop
 from rsopt.params import as_dict, configure
@@ -70,31 +77,65 @@ class PickChoice:
     evaluated: int
 
 
+#: Relative slack on the lower bound before a vehicle is pruned: far above the rounding of a
+#: sequence cost (a few ulps), so pruning never drops a vehicle that rounding could make a tie.
+PRUNE_SLACK = 1e-6
+
+
 def best_pick_insertion(
-    state: StateView, plans: dict[int, Plan], passenger: int, objective: Objective, *, cost: str = "system"
+    state: StateView,
+    plans: dict[int, Plan],
+    passenger: int,
+    objective: Objective,
+    *,
+    cost: str = "system",
+    reference: bool = False,
 ) -> tuple[PickChoice | None, int]:
     """Cheapest insertion of ``pick passenger`` over all vehicles, and how many positions were tried.
 
     ``cost`` is ``"system"`` (increase of ``J_j``) or ``"own_wait"`` (the passenger's own weighted
     waiting), see :class:`GreedyInsertionConfig`. Vehicles that are leaving take no new requests.
     Ties: lowest vehicle id, then lowest position.
+
+    Unless ``reference``, vehicles are tried by a lower bound of their cost and skipped once the bound
+    exceeds the best cost found: wherever ``pick i`` goes, the passenger is picked no earlier than
+    ``t + d(x_j, o_i)/v_j`` (triangle inequality), and with either cost the increase is at least
+    ``μ_w`` times that wait (the stops after it are only delayed). The count returned is that of
+    the reference (every position of every vehicle that takes requests), so decision logs agree.
     """
     if cost not in PICK_COSTS:
         raise InputError(f"gh: cost {cost!r} is not one of {', '.join(PICK_COSTS)}")
     pick = Stop.pick(passenger)
     found: list[PickChoice] = []
     evaluated = 0
-    for j in sorted(state.vehicles):
-        if state.vehicles[j].leaving:
-            continue
+    ids = [j for j in sorted(state.vehicles) if not state.vehicles[j].leaving]
+    for j in ids:
+        evaluated += len(plans[j]) + 1
+    if reference or len(ids) < 2:
+        order = ids
+        bound = np.full(len(ids), -np.inf)
+    else:
+        p = state.passenger(passenger)
+        pos = [state.vehicles[j].position for j in ids]
+        d = state.network.distance_matrix(pos, [p.origin])[:, 0]
+        speed = np.array([state.vehicles[j].speed for j in ids], dtype=np.float64)
+        lb = objective.mu_w * (float(state.time) + d / speed - float(p.request_time))
+        rank = np.lexsort((np.arange(len(ids)), lb))  # by bound, then id
+        order = [ids[int(r)] for r in rank]
+        bound = lb[rank]
+    best = np.inf
+    for j, lb_j in zip(order, bound.tolist(), strict=True):
+        if lb_j - PRUNE_SLACK * max(1.0, abs(lb_j)) > best + tolerance(best if np.isfinite(best) else 0.0):
+            break  # this and every later vehicle costs more than the best found
         plan = plans[j]
         table = stop_table(state, j, (*plan, pick), objective)
         ins = cheapest_insertion(table, np.arange(len(plan)), len(plan), own=cost == "own_wait")
-        evaluated += len(plan) + 1
         if ins is not None:
             found.append(PickChoice(j, ins.position, ins.delta, table.plan(ins.sequence), ins.evaluated))
+            best = min(best, ins.delta)
     if not found:
         return None, evaluated
+    found.sort(key=lambda c: c.vehicle)  # the tie rule goes by vehicle id
     k = first_minimum(np.array([c.delta for c in found]))
     return found[k], evaluated
 
@@ -109,12 +150,18 @@ class GreedyInsertionPolicy:
         :class:`GreedyInsertionConfig`.
     name
         The method name the policy reports.
+    reference
+        Try every vehicle for every pickup (no lower-bound pruning); same decisions, slower. For the
+        equivalence tests and ``benchmarks/bench_scale.py``; not a setting, so not recorded.
     """
 
     node_arrival_epochs = False
 
-    def __init__(self, config: GreedyInsertionConfig | None = None, *, name: str = "gh") -> None:
+    def __init__(
+        self, config: GreedyInsertionConfig | None = None, *, name: str = "gh", reference: bool = False
+    ) -> None:
         self.config = config if config is not None else GreedyInsertionConfig()
+        self.reference = bool(reference)
         self.name = name
         self._objective: Objective | None = None
         self._queue: list[int] = []
@@ -153,7 +200,7 @@ class GreedyInsertionPolicy:
         if self._queue and kinds.intersection(self.config.retry_on):
             still: list[int] = []
             for i in self._queue:
-                choice, n = best_pick_insertion(state, plans, i, obj, cost=self.config.cost)
+                choice, n = best_pick_insertion(state, plans, i, obj, cost=self.config.cost, reference=self.reference)
                 evaluated += n
                 retried += 1
                 if choice is None:
@@ -167,7 +214,7 @@ class GreedyInsertionPolicy:
         for i in new:
             if i not in state.waiting or i in self._queue:
                 continue
-            choice, n = best_pick_insertion(state, plans, i, obj, cost=self.config.cost)
+            choice, n = best_pick_insertion(state, plans, i, obj, cost=self.config.cost, reference=self.reference)
             evaluated += n
             if choice is None:
                 self._queue.append(i)

@@ -51,11 +51,21 @@ class RHCPolicy:
         object implementing :class:`~solvers.subproblem.SubproblemSolver`.
     name
         The method name the policy reports (default: from the solver, ``rhc``, ``rhc-enum``, ...).
+    reference
+        Build subproblems with the straightforward implementation instead of the fast path
+        (:func:`~solvers.rhc_build.build_subproblem`); same decisions, slower. For the equivalence
+        tests and ``benchmarks/bench_scale.py``; not a controller parameter, so not recorded.
     """
 
     def __init__(
-        self, params: RHCParams | None = None, solver: str | SubproblemSolver = "fast", *, name: str | None = None
+        self,
+        params: RHCParams | None = None,
+        solver: str | SubproblemSolver = "fast",
+        *,
+        name: str | None = None,
+        reference: bool = False,
     ) -> None:
+        self.reference = bool(reference)
         self.params = RHCParams() if params is None else params
         if not isinstance(self.params, RHCParams):
             raise InputError(f"RHC params {params!r} is not an RHCParams")
@@ -131,7 +141,7 @@ class RHCPolicy:
     def _full(self, state: StateView, objective: Objective, *, trigger: str) -> Decision:
         assert self._solver is not None
         t0 = time.perf_counter()
-        sp, info = build_subproblem(state, self.params, objective)
+        sp, info = build_subproblem(state, self.params, objective, reference=self.reference)
         t1 = time.perf_counter()
         sol = self._solver.solve(sp, lexmin=self.params.lexmin)
         t2 = time.perf_counter()

@@ -21,6 +21,7 @@ are tabulated once per epoch with numpy; only the short per-pair future routes a
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -598,7 +599,9 @@ class ActiveSets:
     active: dict[int, tuple[Target, ...]]
 
 
-def active_targets(ctx: Context, H: float, *, sticky: bool = False, own_drop: bool = False) -> ActiveSets:
+def active_targets(
+    ctx: Context, H: float, *, sticky: bool = False, own_drop: bool = False, reference: bool = False
+) -> ActiveSets:
     """The active target sets ``S_j`` (spec §2.5, A6, A12).
 
     At every horizon point ``x`` of ``F_j`` and time ``t_k + H_k``, the targets of largest ``V̄``
@@ -618,7 +621,7 @@ def active_targets(ctx: Context, H: float, *, sticky: bool = False, own_drop: bo
         deg = out_degrees(ctx.net)
         for k in need:
             points[k] = horizon_points(ctx.net, ctx.veh_pos[k], float(ctx.speed[k]) * H, out_degree=deg)
-        _score_points(ctx, H, need, points, raw, active)
+        _score_points(ctx, H, need, points, raw, active, reference=reference)
     zero: dict[int, set[Target]] = {}
     for k, w in zip(*np.nonzero((ctx.d_vw <= ZERO_M) & ctx.can_pick[:, None]), strict=True):
         zero.setdefault(int(k), set()).add((_PICK, int(w)))
@@ -666,6 +669,8 @@ def _score_points(
     points: dict[int, tuple[Point, ...]],
     raw: dict[int, tuple[Target, ...]],
     active: dict[int, tuple[Target, ...]],
+    *,
+    reference: bool = False,
 ) -> None:
     """Evaluate ``V̄`` at every horizon point, vectorized over points and targets, in row chunks."""
     tH = ctx.t + H
@@ -691,7 +696,10 @@ def _score_points(
     raw_sets: dict[int, set[Target]] = {}
     fb_sets: dict[int, set[Target]] = {}
     for grp in groups:
-        fv = np.concatenate([np.full(len(points[k]), k) for k in grp]).astype(np.int64)
+        if reference:
+            fv = np.concatenate([np.full(len(points[k]), k) for k in grp]).astype(np.int64)
+        else:
+            fv = np.repeat(np.array(grp, dtype=np.int64), [len(points[k]) for k in grp])
         fpts = [p for k in grp for p in points[k]]
         ef = _ends(ctx.net, fpts)
         # Drop columns: the vehicle's own onboard, padded to Cmax.
@@ -713,11 +721,11 @@ def _score_points(
         else:
             vpick = np.zeros((len(fpts), 0))
         m = np.concatenate([vdrop, vpick], axis=1)
-        _collect_ties(m, fv, cmax, orow, raw_sets)
+        _collect_ties(m, fv, cmax, orow, raw_sets, reference=reference)
         # Fallback (spec §2.5) for vehicles that cannot pick: their Φ holds only drops.
         nopick = ~ctx.can_pick[fv]
         if nopick.any() and cmax:
-            _collect_ties(np.where(nopick[:, None], vdrop, -np.inf), fv, cmax, orow, fb_sets)
+            _collect_ties(np.where(nopick[:, None], vdrop, -np.inf), fv, cmax, orow, fb_sets, reference=reference)
     for k in need:
         got = raw_sets.get(k, set())
         raw[k] = tuple(sorted(got, key=ctx.key))
@@ -728,7 +736,8 @@ def _score_points(
 
 
 def _collect_ties(
-    m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, out: dict[int, set[Target]]
+    m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, out: dict[int, set[Target]],
+    *, reference: bool = False,
 ) -> None:
     if m.shape[1] == 0:
         return
@@ -736,10 +745,19 @@ def _collect_ties(
     ok = np.isfinite(best)
     tol = 1e-9 * np.maximum(1.0, np.abs(np.where(ok, best, 0.0)))
     hit = (m >= (best - tol)[:, None]) & ok[:, None]
-    for r, c in zip(*np.nonzero(hit), strict=True):
-        k = int(fv[r])
-        g: Target = (_DROP, int(orow[r, c])) if c < cmax else (_PICK, int(c - cmax))
-        out.setdefault(k, set()).add(g)
+    if reference:
+        for r, c in zip(*np.nonzero(hit), strict=True):
+            k = int(fv[r])
+            g: Target = (_DROP, int(orow[r, c])) if c < cmax else (_PICK, int(c - cmax))
+            out.setdefault(k, set()).add(g)
+        return
+    r_idx, c_idx = np.nonzero(hit)
+    is_drop = c_idx < cmax
+    row = c_idx - cmax
+    if cmax:
+        row = np.where(is_drop, orow[r_idx, np.minimum(c_idx, cmax - 1)], row)
+    for k, d, rw in zip(fv[r_idx].tolist(), is_drop.tolist(), row.tolist(), strict=True):
+        out.setdefault(k, set()).add((_DROP, rw) if d else (_PICK, rw))
 
 
 # ============================================================================ step 3: T-sets, routes
@@ -784,7 +802,7 @@ def priority_ranks(ctx: Context, b: int, gamma: float) -> tuple[np.ndarray, np.n
     return ranks, pval
 
 
-def future_sets(ctx: Context, ranks: np.ndarray) -> dict[int, tuple[Target, ...]]:
+def future_sets(ctx: Context, ranks: np.ndarray, *, reference: bool = False) -> dict[int, tuple[Target, ...]]:
     """``T_{k,j}`` by the capacity cascade (A23): own drops plus the pickups accepted by rank.
 
     Each vehicle starts with ``quota = C_j − N_j`` (0 if leaving); for rank m = 1, 2, ... it takes
@@ -807,10 +825,24 @@ def future_sets(ctx: Context, ranks: np.ndarray) -> dict[int, tuple[Target, ...]
         owner[cand[take]] = j[take]
         quota -= np.bincount(j[take], minlength=a)
     out: dict[int, tuple[Target, ...]] = {}
+    if reference:
+        for k in range(a):
+            drops = [(_DROP, o) for o in ctx.onboard_rows(k)]
+            picks = [(_PICK, int(r)) for r in np.flatnonzero(owner == k)]
+            out[k] = tuple(drops + picks)
+        return out
+    # One stable sort groups the owned rows by vehicle, ascending within a group (as flatnonzero).
+    by_owner = np.argsort(owner, kind="stable")
+    sorted_owner = owner[by_owner]
+    ks = np.arange(a)
+    lo = np.searchsorted(sorted_owner, ks, side="left").tolist()
+    hi = np.searchsorted(sorted_owner, ks, side="right").tolist()
+    rows_sorted = by_owner.tolist()
+    starts, loads = ctx.onb_start.tolist(), ctx.load.tolist()
     for k in range(a):
-        drops = [(_DROP, o) for o in ctx.onboard_rows(k)]
-        picks = [(_PICK, int(r)) for r in np.flatnonzero(owner == k)]
-        out[k] = tuple(drops + picks)
+        s = starts[k]
+        drops = [(_DROP, o) for o in range(s, s + loads[k])]
+        out[k] = tuple(drops + [(_PICK, r) for r in rows_sorted[lo[k] : hi[k]]])
     return out
 
 
@@ -826,7 +858,7 @@ class RouteStep:
 
 
 def future_route(
-    ctx: Context, k: int, g: Target, future: Sequence[Target]
+    ctx: Context, k: int, g: Target, future: Sequence[Target], *, reference: bool = False
 ) -> tuple[float, tuple[RouteStep, ...]]:
     """The ordered future route of pair ``(j, g)`` and its discounted reward ``F_{j,g}`` (eq. 25-27).
 
@@ -836,6 +868,8 @@ def future_route(
     and the pool of waiting passengers. A picked passenger keeps its seat to the end (A31); with
     ``ride_charge`` each future pickup's reward is net of its estimated ride (``ctx.ride_cost``).
     """
+    if not reference and all(h == g for h in future):
+        return 0.0, ()  # nothing left to visit after g: the loop below would stop at once
     tau = ctx.t + ctx.dist_from_vehicle(k, g) / float(ctx.speed[k])
     kind, row = g
     cap = int(ctx.cap[k])
@@ -910,20 +944,60 @@ def immediate_reward(ctx: Context, k: int, g: Target) -> tuple[float, float]:
     return ctx.reward(g, tau), tau
 
 
-@dataclass(frozen=True, eq=False)
 class BuildInfo:
-    """What the builder found, by vehicle id, for logs and tests."""
+    """What the builder found, by vehicle id, for logs and tests.
 
-    time: float
-    H: float
-    context: Context
-    horizon_points: dict[int, tuple[Point, ...]]
-    raw_active: dict[int, tuple[Stop, ...]]
-    active: dict[int, tuple[Stop, ...]]
-    future: dict[int, tuple[Stop, ...]]
-    ranks: dict[int, tuple[int, ...]]  # waiting passenger id -> vehicle ids by rank
-    routes: dict[tuple[int, Stop], tuple[RouteStep, ...]]
-    tau: dict[tuple[int, Stop], float]
+    The sets by vehicle id are assembled on first access: the controller itself reads only ``H``
+    and ``context``, and listing every set as :class:`Stop` objects costs as much as a quarter of
+    a build at 1,000 vehicles.
+    """
+
+    def __init__(
+        self,
+        time: float,
+        H: float,
+        context: Context,
+        act: ActiveSets,
+        fut: Mapping[int, tuple[Target, ...]],
+        ranks: np.ndarray,
+        routes: dict[tuple[int, Stop], tuple[RouteStep, ...]],
+        tau: dict[tuple[int, Stop], float],
+    ) -> None:
+        self.time = time
+        self.H = H
+        self.context = context
+        self.routes = routes
+        self.tau = tau
+        self._act = act
+        self._fut = fut
+        self._ranks = ranks
+        self._vid = [int(j) for j in context.veh_id]
+
+    def _by_id(self, sets: Mapping[int, Sequence[Target]]) -> dict[int, tuple[Stop, ...]]:
+        ctx = self.context
+        return {self._vid[k]: tuple(ctx.stop(g) for g in s) for k, s in sets.items()}
+
+    @functools.cached_property
+    def horizon_points(self) -> dict[int, tuple[Point, ...]]:
+        return {self._vid[k]: pts for k, pts in self._act.points.items()}
+
+    @functools.cached_property
+    def raw_active(self) -> dict[int, tuple[Stop, ...]]:
+        return self._by_id(self._act.raw)
+
+    @functools.cached_property
+    def active(self) -> dict[int, tuple[Stop, ...]]:
+        return self._by_id(self._act.active)
+
+    @functools.cached_property
+    def future(self) -> dict[int, tuple[Stop, ...]]:
+        return self._by_id(self._fut)
+
+    @functools.cached_property
+    def ranks(self) -> dict[int, tuple[int, ...]]:
+        """Waiting passenger id -> vehicle ids by rank."""
+        vid, ctx = self._vid, self.context
+        return {int(ctx.wait_id[w]): tuple(vid[int(k)] for k in self._ranks[w] if k >= 0) for w in range(ctx.n_waiting)}
 
     def feasible(self, j: int) -> tuple[Stop, ...]:
         """``Φ_j`` of vehicle id ``j`` (computed on demand: it lists every waiting passenger)."""
@@ -935,9 +1009,17 @@ class BuildInfo:
 
 
 def build_subproblem(
-    state: StateView, params: RHCParams, objective: Objective, *, ctx: Context | None = None
+    state: StateView,
+    params: RHCParams,
+    objective: Objective,
+    *,
+    ctx: Context | None = None,
+    reference: bool = False,
 ) -> tuple[Subproblem, BuildInfo]:
     """Algorithm 1, steps 1-4: the subproblem of the full solve at ``state.time`` (spec §2.2-2.7).
+
+    ``reference`` runs the straightforward implementation of every step the fast path changes
+    (the equivalence tests compare the two); both give the same subproblem, bit for bit.
 
     Returns
     -------
@@ -946,9 +1028,11 @@ def build_subproblem(
     """
     ctx = make_context(state, params, objective) if ctx is None else ctx
     H = planning_horizon(ctx)
-    act = active_targets(ctx, H, sticky=params.sticky_target, own_drop=params.loaded_never_idle)
+    act = active_targets(
+        ctx, H, sticky=params.sticky_target, own_drop=params.loaded_never_idle, reference=reference
+    )
     ranks, _ = priority_ranks(ctx, params.b, params.gamma)
-    fut = future_sets(ctx, ranks)
+    fut = future_sets(ctx, ranks, reference=reference)
     if params.exclusive_future:
         holder, charge = held_pickup_charges(ctx, fut)
     pv, pk, pp, rr, ff, tt = [], [], [], [], [], []
@@ -958,7 +1042,7 @@ def build_subproblem(
         j = int(ctx.veh_id[k])
         for g in act.active[k]:
             r, tau = immediate_reward(ctx, k, g)
-            f, steps = future_route(ctx, k, g, fut[k])
+            f, steps = future_route(ctx, k, g, fut[k], reference=reference)
             if params.exclusive_future and g[0] == _PICK and int(holder[g[1]]) not in (-1, k):
                 f -= float(charge[g[1]])
             if g[0] == _PICK and ctx.ride_cost[k] > 0:  # its own ride (A31, ride_charge)
@@ -969,28 +1053,16 @@ def build_subproblem(
             rr.append(r)
             ff.append(f)
             tt.append(tau)
-            routes[(j, ctx.stop(g))] = steps
-            taus[(j, ctx.stop(g))] = tau
+            stop = ctx.stop(g)
+            routes[(j, stop)] = steps
+            taus[(j, stop)] = tau
     sp = Subproblem(
         vehicles=ctx.veh_id, pair_vehicle=np.array(pv, dtype=np.int64), pair_kind=np.array(pk, dtype=np.int64),
         pair_passenger=np.array(pp, dtype=np.int64), r=np.array(rr, dtype=np.float64),
         F=np.array(ff, dtype=np.float64), tau=np.array(tt, dtype=np.float64), reward_mode=params.mode,
         idle=_idle_options(ctx, act.active, params.loaded_never_idle),
     )
-    vid = [int(j) for j in ctx.veh_id]
-    info = BuildInfo(
-        time=ctx.t,
-        H=H,
-        context=ctx,
-        horizon_points={vid[k]: pts for k, pts in act.points.items()},
-        raw_active={vid[k]: tuple(ctx.stop(g) for g in s) for k, s in act.raw.items()},
-        active={vid[k]: tuple(ctx.stop(g) for g in s) for k, s in act.active.items()},
-        future={vid[k]: tuple(ctx.stop(g) for g in s) for k, s in fut.items()},
-        ranks={int(ctx.wait_id[w]): tuple(vid[int(k)] for k in ranks[w] if k >= 0) for w in range(ctx.n_waiting)},
-        routes=routes,
-        tau=taus,
-    )
-    return sp, info
+    return sp, BuildInfo(ctx.t, H, ctx, act, fut, ranks, routes, taus)
 
 
 def _idle_options(ctx: Context, active: Mapping[int, Sequence[Target]], loaded_never_idle: bool) -> np.ndarray:
