@@ -30,7 +30,7 @@ from baselines.insertion import (
     tolerance,
 )
 from rsopt.errors import InputError
-from rsopt.model import Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop
+from rsopt.model import Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop, StopKind
 from rsopt.params import as_dict, configure
 
 #: Pickup insertion costs of :class:`GreedyInsertionConfig`.
@@ -100,7 +100,8 @@ def best_pick_insertion(
     Unless ``reference``, vehicles are tried by a lower bound of their cost and skipped once the bound
     exceeds the best cost found: wherever ``pick i`` goes, the passenger is picked no earlier than
     ``t + d(x_j, o_i)/v_j`` (triangle inequality), and with either cost the increase is at least
-    ``μ_w`` times that wait (the stops after it are only delayed). The count returned is that of
+    ``μ_w`` times that wait (the stops after it are only delayed); and a vehicle whose plan ends
+    full has no feasible position at all. The count returned is that of
     the reference (every position of every vehicle that takes requests), so decision logs agree.
     """
     if cost not in PICK_COSTS:
@@ -111,6 +112,10 @@ def best_pick_insertion(
     ids = [j for j in sorted(state.vehicles) if not state.vehicles[j].leaving]
     for j in ids:
         evaluated += len(plans[j]) + 1
+    if not reference:
+        # Wherever pick i goes, the load at the end of the plan rises by one: a vehicle already full
+        # at its end has no feasible position, so its stop table need not be built.
+        ids = [j for j in ids if _end_load(state, j, plans[j]) < state.vehicles[j].capacity]
     if reference or len(ids) < 2:
         order = ids
         bound = np.full(len(ids), -np.inf)
@@ -138,6 +143,12 @@ def best_pick_insertion(
     found.sort(key=lambda c: c.vehicle)  # the tie rule goes by vehicle id
     k = first_minimum(np.array([c.delta for c in found]))
     return found[k], evaluated
+
+
+def _end_load(state: StateView, vehicle: int, plan: Plan) -> int:
+    """The vehicle's load after the last stop of ``plan`` (a pick +1, a drop −1)."""
+    picks = sum(1 for st in plan if st.kind is StopKind.PICK)
+    return int(state.vehicles[vehicle].load) + picks - (len(plan) - picks)
 
 
 class GreedyInsertionPolicy:

@@ -266,6 +266,26 @@ def _nyc_midtown() -> Instance:
     )
 
 
+#: Requests per minute of ``nyc-midtown-1000``: 5,000 an hour.
+SCALE_RATE_PER_MIN = 5000.0 / 60.0
+
+
+def _nyc_midtown_1000() -> Instance:
+    net = read_sumo_network(_data(MIDTOWN_NET), name="nyc-midtown")
+    pairs = match_trips(net, _data(TLC_SAMPLE), matcher=EdgeMatcher(net))
+    # Resampled only: the real slice (about 10/min on this network) is far too thin for 1,000 vehicles.
+    demand = TlcDemand(rate_per_min=SCALE_RATE_PER_MIN, pairs=pairs)
+    return Instance(
+        name="nyc-midtown-1000",
+        description="the nyc-midtown network at city scale: 1,000 vehicles, TLC January 2016 O-D pairs "
+        "resampled at 5,000 requests/hour, one simulated hour after the warm-up (issue 12)",
+        network=net, vehicles=1000, capacity=CAPACITY, speed_mps=SPEED_MPS,
+        demand=demand.describe(), rate_per_min=demand.rate_per_min,
+        warmup_s=WARMUP_S, deliveries=None, end_time_s=WARMUP_S + 3600.0, demand_model=demand,
+        data_files=(MIDTOWN_NET, TLC_SAMPLE), sumo_net=_data(MIDTOWN_NET),
+    )
+
+
 def _grid_11() -> Instance:
     net = grid_network(11, 11, 150.0, name="grid-11")
     demand = PoissonDemand(3.0)
@@ -283,6 +303,7 @@ _BUILDERS: dict[str, Callable[[], Instance]] = {
     "aa-downtown": _aa_downtown,
     "nyc-10x10": _nyc_10x10,
     "nyc-midtown": _nyc_midtown,
+    "nyc-midtown-1000": _nyc_midtown_1000,
     "grid-11": _grid_11,
 }
 

@@ -22,8 +22,20 @@ PAPER = {  # spec §6: fleet size, measured deliveries
 
 
 def test_names() -> None:
-    """The registry lists the four shipped instances."""
-    assert instances.names() == NAMES
+    """The registry lists the four paper instances and the scale one."""
+    assert instances.names() == sorted([*NAMES, "nyc-midtown-1000"])
+
+
+def test_scale_instance() -> None:
+    """``nyc-midtown-1000``: the midtown network, 1,000 vehicles of 4 seats, resampled TLC pairs at 5,000/h."""
+    inst = instances.get("nyc-midtown-1000")
+    mid = instances.get("nyc-midtown")
+    assert (inst.network.n_nodes, inst.network.n_edges) == (mid.network.n_nodes, mid.network.n_edges)
+    assert inst.vehicles == 1000 and inst.capacity == 4 and inst.rate_per_min == pytest.approx(5000 / 60)
+    assert inst.deliveries is None and inst.end_time_s == inst.warmup_s + 3600.0
+    req = inst.make_requests(1, until_s=600.0)
+    assert req.meta["mode"] == "resample" and len(req) == pytest.approx(833, rel=0.15)
+    assert len(inst.make_fleet(1)) == 1000
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -128,7 +140,8 @@ def test_nyc_replay_for_short_runs_resample_otherwise() -> None:
 
 def test_unknown_instance_lists_the_known_ones() -> None:
     """An unknown name is an InputError listing the known names."""
-    with pytest.raises(InputError, match="unknown instance 'nyc'.*aa-downtown, grid-11, nyc-10x10, nyc-midtown"):
+    known = "aa-downtown, grid-11, nyc-10x10, nyc-midtown, nyc-midtown-1000"
+    with pytest.raises(InputError, match=f"unknown instance 'nyc'.*{known}"):
         instances.get("nyc")
 
 
