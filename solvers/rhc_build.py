@@ -1062,7 +1062,10 @@ def build_subproblem(
         F=np.array(ff, dtype=np.float64), tau=np.array(tt, dtype=np.float64), reward_mode=params.mode,
         idle=_idle_options(ctx, act.active, params.loaded_never_idle),
     )
-    return sp, BuildInfo(ctx.t, H, ctx, act, fut, ranks, routes, taus)
+    info = BuildInfo(ctx.t, H, ctx, act, fut, ranks, routes, taus)
+    if reference:  # the straightforward build lists every set by vehicle id up front
+        info.horizon_points, info.raw_active, info.active, info.future, info.ranks  # noqa: B018
+    return sp, info
 
 
 def _idle_options(ctx: Context, active: Mapping[int, Sequence[Target]], loaded_never_idle: bool) -> np.ndarray:
