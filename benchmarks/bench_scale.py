@@ -12,6 +12,7 @@ Usage::
 
     python benchmarks/bench_scale.py --sim-s 300 --jsonl /tmp/scale.jsonl            # all cases
     python benchmarks/bench_scale.py --sim-s 120 --cases mid-1000 --jsonl /tmp/scale.jsonl
+    python benchmarks/bench_scale.py --sim-s 300 --cases mid-38 --repeat 3            # medians of 3
     python benchmarks/bench_scale.py --table /tmp/scale.jsonl                         # markdown
 
 ``--sim-s`` is the simulated duration after ``--warmup-s`` (defaults: one hour, no warm-up); a short
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import itertools
 import json
 import resource
 import subprocess
@@ -73,12 +75,28 @@ def run_one(case: str, method: str, reference: bool, sim_s: float, warmup_s: flo
     }
 
 
+def _median_rows(rows: list[dict]) -> dict[tuple[str, str, str], dict]:
+    """Per (case, method, mode): the median of every measure over the repeats (the last run's others)."""
+    groups: dict[tuple[str, str, str], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["case"], r["method"], r["mode"]), []).append(r)
+    out = {}
+    for key, rs in groups.items():
+        m = dict(rs[-1])
+        for f in ("p50_ms", "p95_ms", "max_ms", "wall_s", "wall_per_sim_h_s", "peak_rss_mb"):
+            m[f] = float(np.median([r[f] for r in rs]))
+        m["repeats"] = len(rs)
+        m["same"] = len({r["passengers_sha1"] for r in rs}) == 1
+        out[key] = m
+    return out
+
+
 def table(rows: list[dict]) -> str:
-    """Markdown: one line per case and method, fast against reference."""
-    by = {(r["case"], r["method"], r["mode"]): r for r in rows}
+    """Markdown: one line per case and method, fast against reference (medians over repeats)."""
+    by = _median_rows(rows)
     out = ["| case | vehicles | rate /min | method | simulated s | decisions / sim h | p50 ms | p95 ms | max ms "
-           "| wall s / sim h | peak MB | p95 ref ms | wall ref s / sim h | speed-up (wall) | same passengers |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "| wall s / sim h | peak MB | p95 ref ms | wall ref s / sim h | speed-up (wall) | same passengers | runs |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     seen = []
     for r in rows:
         key = (r["case"], r["method"])
@@ -94,9 +112,11 @@ def table(rows: list[dict]) -> str:
         if ref is not None:
             cells += [f"{ref['p95_ms']:.1f}", f"{ref['wall_per_sim_h_s']:.0f}",
                       f"{ref['wall_s'] / f['wall_s']:.1f}x",
-                      "yes" if ref["passengers_sha1"] == f["passengers_sha1"] else "**no**"]
+                      "yes" if ref["passengers_sha1"] == f["passengers_sha1"] and f["same"] and ref["same"]
+                      else "**no**"]
         else:
             cells += ["–", "–", "–", "–"]
+        cells.append(str(f["repeats"]))
         out.append("| " + " | ".join(cells) + " |")
     return "\n".join(out)
 
@@ -109,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, of: {', '.join(CASES)}")
     ap.add_argument("--methods", default="rhc,gh")
     ap.add_argument("--no-reference", action="store_true", help="skip the reference-mode runs")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="runs per mode, alternating which mode goes first (the table shows medians)")
     ap.add_argument("--jsonl", type=Path, help="append one JSON line per run here")
     ap.add_argument("--table", type=Path, metavar="JSONL", help="print the markdown table of a JSONL file")
     ap.add_argument("--one", nargs=3, metavar=("CASE", "METHOD", "MODE"), help=argparse.SUPPRESS)
@@ -124,8 +146,9 @@ def main(argv: list[str] | None = None) -> int:
     for case in a.cases.split(","):
         if case not in CASES:
             ap.error(f"unknown case {case!r}")
-        for method in a.methods.split(","):
-            for mode in ("fast",) if a.no_reference else ("fast", "reference"):
+        for method, rep in itertools.product(a.methods.split(","), range(a.repeat)):
+            modes = ("fast",) if a.no_reference else ("fast", "reference")
+            for mode in modes if rep % 2 == 0 else modes[::-1]:
                 cmd = [sys.executable, __file__, "--one", case, method, mode, "--sim-s", str(a.sim_s),
                        "--warmup-s", str(a.warmup_s), "--seed", str(a.seed)]
                 done = subprocess.run(cmd, check=True, capture_output=True, text=True)
