@@ -627,6 +627,7 @@ def active_targets(
         zero.setdefault(int(k), set()).add((_PICK, int(w)))
     for o in np.flatnonzero(ctx.d_vo <= ZERO_M):
         zero.setdefault(int(ctx.onb_veh[o]), set()).add((_DROP, int(o)))
+    own_values: np.ndarray | None = None
     for k in range(a):
         s = set(active.get(k, ())) | zero.get(k, set())
         u = ctx.veh_target[k]
@@ -635,20 +636,34 @@ def active_targets(
             if g is not None and math.isfinite(ctx.dist_from_vehicle(k, g)):
                 s.add(g)
         if own_drop and ctx.load[k] > 0 and not any(g[0] == _DROP for g in s):
-            g = _best_own_drop(ctx, k, ctx.t + H if math.isfinite(H) else ctx.t)
+            t_own = ctx.t + H if math.isfinite(H) else ctx.t
+            if reference:
+                g = _best_own_drop(ctx, k, t_own)
+            else:  # one V̄ vector of all drops at t_own serves every vehicle (it is the same for each)
+                if own_values is None:
+                    own_values = _own_drop_values(ctx, t_own)
+                g = _best_own_drop(ctx, k, t_own, values=own_values)
             if g is not None:
                 s.add(g)
         active[k] = tuple(sorted(s, key=ctx.key))
     return ActiveSets(points, raw, active)
 
 
-def _best_own_drop(ctx: Context, k: int, t: float) -> Target | None:
-    """The reachable drop of vehicle index ``k`` of largest ``V̄`` at ``(x_j, t)``; ties: lowest id."""
+def _own_drop_values(ctx: Context, t: float) -> np.ndarray:
+    """``V̄`` of every onboard passenger's drop for its own vehicle at ``(x_j, t)``, shape (O,)."""
+    return ctx.age_o(t) + ctx.prox(ctx.d_vo) + drop_bonus(ctx, t)
+
+
+def _best_own_drop(ctx: Context, k: int, t: float, *, values: np.ndarray | None = None) -> Target | None:
+    """The reachable drop of vehicle index ``k`` of largest ``V̄`` at ``(x_j, t)``; ties: lowest id.
+
+    ``values``: :func:`_own_drop_values` at ``t``, when already computed.
+    """
     rows = np.array(ctx.onboard_rows(k), dtype=np.int64)
     rows = rows[np.isfinite(ctx.d_vo[rows])]
     if len(rows) == 0:
         return None
-    v = (ctx.age_o(t) + ctx.prox(ctx.d_vo) + drop_bonus(ctx, t))[rows]
+    v = (_own_drop_values(ctx, t) if values is None else values)[rows]
     best = float(v.max())
     return (_DROP, int(rows[np.flatnonzero(v >= best - tolerance(best))[0]]))
 
