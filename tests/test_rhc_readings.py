@@ -26,7 +26,7 @@ from solvers.rhc_params import CHOSEN, PAPER, RHCParams
 def test_new_readings_are_off_in_the_literal_preset_and_validated() -> None:
     """``rhc-paper`` keeps the literal readings; the fields are checked at construction."""
     assert PAPER.ride_charge == 0.0 and PAPER.loaded_never_idle is False
-    assert CHOSEN.ride_charge == 0.0 and CHOSEN.loaded_never_idle is False  # until the ablation says otherwise
+    assert CHOSEN.ride_charge == 0.0 and CHOSEN.loaded_never_idle is True  # chosen by the ablation (docs/ablation.md)
     for bad in (-0.5, float("inf"), "1", True):
         with pytest.raises(InputError, match="ride_charge"):
             RHCParams(ride_charge=bad)  # type: ignore[arg-type]
