@@ -246,13 +246,18 @@ def _experiment_from_args(args: argparse.Namespace) -> Any:
     )
 
 
+def _command_line(args: argparse.Namespace) -> str:
+    """The command as the user typed it, for the report."""
+    return "rsopt " + " ".join(shlex.quote(a) for a in (args.argv or []))
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from rsopt.compare import console_table, sweep
 
     exp = _experiment_from_args(args)
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the comparison")
-    command = "rsopt " + " ".join(shlex.quote(a) for a in (args.argv or []))
+    command = _command_line(args)
     runs, code = sweep(exp, Path(args.out), workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                        force=args.force, command=command, progress=not args.quiet)
     if len(runs):
@@ -272,7 +277,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     exp = plan(args.quick, seeds)
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the reproduction")
-    command = "rsopt " + " ".join(shlex.quote(a) for a in (args.argv or []))
+    command = _command_line(args)
     runs, code = sweep(exp, Path(args.out), workers=args.workers, resume=args.resume, force=args.force,
                        command=command, progress=not args.quiet,
                        preface=lambda r: paper_report(r, args.quick))

@@ -91,18 +91,7 @@ class RunSpec:
     @property
     def setting(self) -> str:
         """The comparison this run belongs to: instance, engine, ω and the options given."""
-        parts = [self.instance]
-        if self.engine != "builtin":
-            parts.append(f"engine {self.engine}")
-        parts += [f"{k}={v}" for k, v in self.options.engine_options]
-        parts.append(f"omega {self.omega:g}")
-        for name, flag in OPTION_FLAGS.items():
-            v = getattr(self.options, name)
-            if v is not None and not (name == "speed_factor_sigma" and v == 0):
-                parts.append(f"{flag.lstrip('-')} {v:g}")
-        if self.options.check:
-            parts.append("check")
-        return ", ".join(parts)
+        return setting_name(self.instance, self.omega, self.options)
 
     def rerun_command(self, out: str = "DIR") -> str:
         """The ``rsopt run`` command that repeats this run alone."""
@@ -112,10 +101,8 @@ class RunSpec:
             words += ["--engine", self.engine]
         for k, v in self.options.engine_options:
             words += ["--engine-option", f"{k}={v}"]
-        for name, flag in OPTION_FLAGS.items():
-            v = getattr(self.options, name)
-            if v is not None and not (name == "speed_factor_sigma" and v == 0):
-                words += [flag, f"{v:g}"]
+        for flag, x in given_options(self.options):
+            words += [flag, f"{x:g}"]
         if self.options.check:
             words.append("--check")
         return " ".join(words + ["--out", out])
@@ -123,6 +110,29 @@ class RunSpec:
     def to_json(self) -> dict[str, Any]:
         return {**self.identity(), "label": self.variant.label, "key": self.key, "setting": self.setting,
                 "rerun": self.rerun_command()}
+
+
+def given_options(options: RunOptions) -> list[tuple[str, float]]:
+    """The run options that override the instance's settings, as (flag, value)."""
+    out = []
+    for name, flag in OPTION_FLAGS.items():
+        v = getattr(options, name)
+        if v is not None and not (name == "speed_factor_sigma" and v == 0):
+            out.append((flag, v))
+    return out
+
+
+def setting_name(instance: str, omega: float, options: RunOptions) -> str:
+    """The name of a comparison: instance, engine and its options, ω, and the run options given."""
+    parts = [instance]
+    if options.engine != "builtin":
+        parts.append(f"engine {options.engine}")
+    parts += [f"{k}={v}" for k, v in options.engine_options]
+    parts.append(f"omega {omega:g}")
+    parts += [f"{flag.lstrip('-')} {v:g}" for flag, v in given_options(options)]
+    if options.check:
+        parts.append("check")
+    return ", ".join(parts)
 
 
 # ---------------------------------------------------------------------------------------- building sweeps
@@ -400,19 +410,24 @@ def _describe_progress(spec: RunSpec, t: float, measured: int) -> str:
     return f"{spec.variant.label} {spec.instance} s{spec.seed}: t={t:.0f} s, {goal}"
 
 
+def finished_records(specs: Sequence[RunSpec], store: SweepStore) -> dict[str, dict[str, Any]]:
+    """The intact records of ``specs`` already in ``store``, by key."""
+    found = {s.key: store.load(s) for s in specs}
+    return {k: r for k, r in found.items() if r is not None}
+
+
 def run_sweep(
     specs: Sequence[RunSpec], store: SweepStore, *, workers: int = 1, scheduler: str | None = None,
     run_timeout: float | None = None, progress: Progress | None = None,
+    records: dict[str, dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
-    """Execute every spec without a finished record, saving each as it finishes; return all records."""
-    records: dict[str, dict[str, Any]] = {}
-    todo: list[RunSpec] = []
-    for s in specs:
-        rec = store.load(s)
-        if rec is not None:
-            records[s.key] = rec
-        else:
-            todo.append(s)
+    """Execute every spec without a finished record, saving each as it finishes; return all records.
+
+    ``records`` (from :func:`finished_records`) is updated in place as runs finish, so a caller that
+    is interrupted still holds every finished run without reading the store again.
+    """
+    records = finished_records(specs, store) if records is None else records
+    todo = [s for s in specs if s.key not in records]
     progress = progress or Progress(len(specs), len(records), enabled=False)
 
     def done(rec: dict[str, Any]) -> None:
@@ -688,7 +703,8 @@ def sweep(
         raise InputError(f"--workers {workers} is not >= 1")
     store = SweepStore(out)
     store.prepare(specs, experiment.settings(), resume=resume, force=force)
-    bar = Progress(len(specs), sum(store.load(s) is not None for s in specs), enabled=progress)
+    records = finished_records(specs, store)
+    bar = Progress(len(specs), len(records), enabled=progress)
     old = signal.getsignal(signal.SIGTERM)
 
     terminated: list[int] = []
@@ -703,15 +719,15 @@ def sweep(
     code = 0
     try:
         run_sweep(specs, store, workers=workers, scheduler=scheduler, run_timeout=experiment.run_timeout,
-                  progress=bar)
+                  progress=bar, records=records)
     except KeyboardInterrupt:
         code = 143 if terminated else 130
     finally:
         bar.close()
         if in_main:
             signal.signal(signal.SIGTERM, old)
-    records = [r for r in (store.load(s) for s in specs) if r is not None]
-    runs, passengers = write_tables(store, records)
+    done = [records[s.key] for s in specs if s.key in records]
+    runs, passengers = write_tables(store, done)
     if len(runs):
         if figures:
             write_figures(out, runs, passengers, experiment.baseline)
@@ -719,7 +735,7 @@ def sweep(
                                command=command, versions=package_versions(), figures=figures,
                                preface=preface(runs) if preface is not None else "")
         if code:
-            text += (f"\n**Partial:** the sweep was stopped after {len(records)} of {len(specs)} runs; "
+            text += (f"\n**Partial:** the sweep was stopped after {len(done)} of {len(specs)} runs; "
                      "run the same command with `--resume` to finish it.\n")
         _atomic_write(out / "report.md", text)
     return runs, code

@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pandas as pd
 
-from rsopt.compare import Experiment, RunSpec
+from rsopt.compare import Experiment, RunSpec, setting_name
 from rsopt.methods import Variant, variant
 from rsopt.report import t_interval
 from rsopt.runner import RunOptions
@@ -140,7 +140,7 @@ def plan(quick: bool, seeds: tuple[int, ...] | None = None) -> Experiment:
 
 
 def _setting_key(st: Setting, omega: float) -> str:
-    return RunSpec(st.instance, variant("gh"), 1, omega, st.options).setting
+    return setting_name(st.instance, omega, st.options)
 
 
 def _mean(runs: pd.DataFrame, key: str, method: str, col: str) -> float:
