@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -76,6 +77,12 @@ def _ends(net: RoadNetwork, pts: Sequence[Point]) -> _Ends:
     node = np.fromiter((p.node for p in pts), np.int64, n)
     edge = np.fromiter((p.edge for p in pts), np.int64, n)
     off = np.fromiter((p.offset for p in pts), np.float64, n)
+    return _ends_of(net, node, edge, off)
+
+
+def _ends_of(net: RoadNetwork, node: np.ndarray, edge: np.ndarray, off: np.ndarray) -> _Ends:
+    """:class:`_Ends` of points given as arrays (junction, edge, offset)."""
+    n = len(node)
     on_edge = edge >= 0
     e = np.where(on_edge, edge, 0)
     length = net.edge_length[e] if n else np.zeros(0)
@@ -599,9 +606,7 @@ class ActiveSets:
     active: dict[int, tuple[Target, ...]]
 
 
-def active_targets(
-    ctx: Context, H: float, *, sticky: bool = False, own_drop: bool = False, reference: bool = False
-) -> ActiveSets:
+def active_targets(ctx: Context, H: float, *, sticky: bool = False, own_drop: bool = False) -> ActiveSets:
     """The active target sets ``S_j`` (spec §2.5, A6, A12).
 
     At every horizon point ``x`` of ``F_j`` and time ``t_k + H_k``, the targets of largest ``V̄``
@@ -621,13 +626,12 @@ def active_targets(
         deg = out_degrees(ctx.net)
         for k in need:
             points[k] = horizon_points(ctx.net, ctx.veh_pos[k], float(ctx.speed[k]) * H, out_degree=deg)
-        _score_points(ctx, H, need, points, raw, active, reference=reference)
+        _score_points(ctx, H, need, points, raw, active)
     zero: dict[int, set[Target]] = {}
     for k, w in zip(*np.nonzero((ctx.d_vw <= ZERO_M) & ctx.can_pick[:, None]), strict=True):
         zero.setdefault(int(k), set()).add((_PICK, int(w)))
     for o in np.flatnonzero(ctx.d_vo <= ZERO_M):
         zero.setdefault(int(ctx.onb_veh[o]), set()).add((_DROP, int(o)))
-    own_values: np.ndarray | None = None
     for k in range(a):
         s = set(active.get(k, ())) | zero.get(k, set())
         u = ctx.veh_target[k]
@@ -636,13 +640,7 @@ def active_targets(
             if g is not None and math.isfinite(ctx.dist_from_vehicle(k, g)):
                 s.add(g)
         if own_drop and ctx.load[k] > 0 and not any(g[0] == _DROP for g in s):
-            t_own = ctx.t + H if math.isfinite(H) else ctx.t
-            if reference:
-                g = _best_own_drop(ctx, k, t_own)
-            else:  # one V̄ vector of all drops at t_own serves every vehicle (it is the same for each)
-                if own_values is None:
-                    own_values = _own_drop_values(ctx, t_own)
-                g = _best_own_drop(ctx, k, t_own, values=own_values)
+            g = _best_own_drop(ctx, k, ctx.t + H if math.isfinite(H) else ctx.t)
             if g is not None:
                 s.add(g)
         active[k] = tuple(sorted(s, key=ctx.key))
@@ -654,16 +652,13 @@ def _own_drop_values(ctx: Context, t: float) -> np.ndarray:
     return ctx.age_o(t) + ctx.prox(ctx.d_vo) + drop_bonus(ctx, t)
 
 
-def _best_own_drop(ctx: Context, k: int, t: float, *, values: np.ndarray | None = None) -> Target | None:
-    """The reachable drop of vehicle index ``k`` of largest ``V̄`` at ``(x_j, t)``; ties: lowest id.
-
-    ``values``: :func:`_own_drop_values` at ``t``, when already computed.
-    """
+def _best_own_drop(ctx: Context, k: int, t: float) -> Target | None:
+    """The reachable drop of vehicle index ``k`` of largest ``V̄`` at ``(x_j, t)``; ties: lowest id."""
     rows = np.array(ctx.onboard_rows(k), dtype=np.int64)
     rows = rows[np.isfinite(ctx.d_vo[rows])]
     if len(rows) == 0:
         return None
-    v = (_own_drop_values(ctx, t) if values is None else values)[rows]
+    v = _own_drop_values(ctx, t)[rows]
     best = float(v.max())
     return (_DROP, int(rows[np.flatnonzero(v >= best - tolerance(best))[0]]))
 
@@ -684,8 +679,6 @@ def _score_points(
     points: dict[int, tuple[Point, ...]],
     raw: dict[int, tuple[Target, ...]],
     active: dict[int, tuple[Target, ...]],
-    *,
-    reference: bool = False,
 ) -> None:
     """Evaluate ``V̄`` at every horizon point, vectorized over points and targets, in row chunks."""
     tH = ctx.t + H
@@ -711,10 +704,7 @@ def _score_points(
     raw_sets: dict[int, set[Target]] = {}
     fb_sets: dict[int, set[Target]] = {}
     for grp in groups:
-        if reference:
-            fv = np.concatenate([np.full(len(points[k]), k) for k in grp]).astype(np.int64)
-        else:
-            fv = np.repeat(np.array(grp, dtype=np.int64), [len(points[k]) for k in grp])
+        fv = np.concatenate([np.full(len(points[k]), k) for k in grp]).astype(np.int64)
         fpts = [p for k in grp for p in points[k]]
         ef = _ends(ctx.net, fpts)
         # Drop columns: the vehicle's own onboard, padded to Cmax.
@@ -736,11 +726,11 @@ def _score_points(
         else:
             vpick = np.zeros((len(fpts), 0))
         m = np.concatenate([vdrop, vpick], axis=1)
-        _collect_ties(m, fv, cmax, orow, raw_sets, reference=reference)
+        _collect_ties(m, fv, cmax, orow, raw_sets)
         # Fallback (spec §2.5) for vehicles that cannot pick: their Φ holds only drops.
         nopick = ~ctx.can_pick[fv]
         if nopick.any() and cmax:
-            _collect_ties(np.where(nopick[:, None], vdrop, -np.inf), fv, cmax, orow, fb_sets, reference=reference)
+            _collect_ties(np.where(nopick[:, None], vdrop, -np.inf), fv, cmax, orow, fb_sets)
     for k in need:
         got = raw_sets.get(k, set())
         raw[k] = tuple(sorted(got, key=ctx.key))
@@ -750,29 +740,17 @@ def _score_points(
         active[k] = tuple(sorted(feas, key=ctx.key))
 
 
-def _collect_ties(
-    m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, out: dict[int, set[Target]],
-    *, reference: bool = False,
-) -> None:
+def _collect_ties(m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, out: dict[int, set[Target]]) -> None:
     if m.shape[1] == 0:
         return
     best = m.max(axis=1)
     ok = np.isfinite(best)
     tol = 1e-9 * np.maximum(1.0, np.abs(np.where(ok, best, 0.0)))
     hit = (m >= (best - tol)[:, None]) & ok[:, None]
-    if reference:
-        for r, c in zip(*np.nonzero(hit), strict=True):
-            k = int(fv[r])
-            g: Target = (_DROP, int(orow[r, c])) if c < cmax else (_PICK, int(c - cmax))
-            out.setdefault(k, set()).add(g)
-        return
-    r_idx, c_idx = np.nonzero(hit)
-    is_drop = c_idx < cmax
-    row = c_idx - cmax
-    if cmax:
-        row = np.where(is_drop, orow[r_idx, np.minimum(c_idx, cmax - 1)], row)
-    for k, d, rw in zip(fv[r_idx].tolist(), is_drop.tolist(), row.tolist(), strict=True):
-        out.setdefault(k, set()).add((_DROP, rw) if d else (_PICK, rw))
+    for r, c in zip(*np.nonzero(hit), strict=True):
+        k = int(fv[r])
+        g: Target = (_DROP, int(orow[r, c])) if c < cmax else (_PICK, int(c - cmax))
+        out.setdefault(k, set()).add(g)
 
 
 # ============================================================================ step 3: T-sets, routes
@@ -817,8 +795,8 @@ def priority_ranks(ctx: Context, b: int, gamma: float) -> tuple[np.ndarray, np.n
     return ranks, pval
 
 
-def future_sets(ctx: Context, ranks: np.ndarray, *, reference: bool = False) -> dict[int, tuple[Target, ...]]:
-    """``T_{k,j}`` by the capacity cascade (A23): own drops plus the pickups accepted by rank.
+def future_owner(ctx: Context, ranks: np.ndarray) -> np.ndarray:
+    """The vehicle index whose ``T_{k,j}`` takes every waiting row (-1: none), by the capacity cascade (A23).
 
     Each vehicle starts with ``quota = C_j − N_j`` (0 if leaving); for rank m = 1, 2, ... it takes
     its still-unassigned rank-m passengers in order of ``(d(x_j, o_l), l)`` while its quota lasts;
@@ -839,25 +817,17 @@ def future_sets(ctx: Context, ranks: np.ndarray, *, reference: bool = False) -> 
         take = (np.arange(len(j)) - first) < quota[j]
         owner[cand[take]] = j[take]
         quota -= np.bincount(j[take], minlength=a)
+    return owner
+
+
+def future_sets(ctx: Context, ranks: np.ndarray) -> dict[int, tuple[Target, ...]]:
+    """``T_{k,j}`` per vehicle index: its own drops plus the pickups :func:`future_owner` gives it."""
+    owner = future_owner(ctx, ranks)
     out: dict[int, tuple[Target, ...]] = {}
-    if reference:
-        for k in range(a):
-            drops = [(_DROP, o) for o in ctx.onboard_rows(k)]
-            picks = [(_PICK, int(r)) for r in np.flatnonzero(owner == k)]
-            out[k] = tuple(drops + picks)
-        return out
-    # One stable sort groups the owned rows by vehicle, ascending within a group (as flatnonzero).
-    by_owner = np.argsort(owner, kind="stable")
-    sorted_owner = owner[by_owner]
-    ks = np.arange(a)
-    lo = np.searchsorted(sorted_owner, ks, side="left").tolist()
-    hi = np.searchsorted(sorted_owner, ks, side="right").tolist()
-    rows_sorted = by_owner.tolist()
-    starts, loads = ctx.onb_start.tolist(), ctx.load.tolist()
-    for k in range(a):
-        s = starts[k]
-        drops = [(_DROP, o) for o in range(s, s + loads[k])]
-        out[k] = tuple(drops + [(_PICK, r) for r in rows_sorted[lo[k] : hi[k]]])
+    for k in range(ctx.n_vehicles):
+        drops = [(_DROP, o) for o in ctx.onboard_rows(k)]
+        picks = [(_PICK, int(r)) for r in np.flatnonzero(owner == k)]
+        out[k] = tuple(drops + picks)
     return out
 
 
@@ -872,9 +842,7 @@ class RouteStep:
     discount: float
 
 
-def future_route(
-    ctx: Context, k: int, g: Target, future: Sequence[Target], *, reference: bool = False
-) -> tuple[float, tuple[RouteStep, ...]]:
+def future_route(ctx: Context, k: int, g: Target, future: Sequence[Target]) -> tuple[float, tuple[RouteStep, ...]]:
     """The ordered future route of pair ``(j, g)`` and its discounted reward ``F_{j,g}`` (eq. 25-27).
 
     From ``c_g`` at ``τ̂_{j,g}``, repeatedly go to the eligible target of ``T_{k,j} \\ {g}`` with the
@@ -883,8 +851,6 @@ def future_route(
     and the pool of waiting passengers. A picked passenger keeps its seat to the end (A31); with
     ``ride_charge`` each future pickup's reward is net of its estimated ride (``ctx.ride_cost``).
     """
-    if not reference and all(h == g for h in future):
-        return 0.0, ()  # nothing left to visit after g: the loop below would stop at once
     tau = ctx.t + ctx.dist_from_vehicle(k, g) / float(ctx.speed[k])
     kind, row = g
     cap = int(ctx.cap[k])
@@ -959,12 +925,16 @@ def immediate_reward(ctx: Context, k: int, g: Target) -> tuple[float, float]:
     return ctx.reward(g, tau), tau
 
 
+_Routes = dict[tuple[int, Stop], tuple[RouteStep, ...]]
+
+
 class BuildInfo:
     """What the builder found, by vehicle id, for logs and tests.
 
     The sets by vehicle id are assembled on first access: the controller itself reads only ``H``
     and ``context``, and listing every set as :class:`Stop` objects costs as much as a quarter of
-    a build at 1,000 vehicles.
+    a build at 1,000 vehicles. ``fut``, ``routes`` and ``tau`` may be given as functions that make
+    them (the fast path's), called on first access.
     """
 
     def __init__(
@@ -973,20 +943,32 @@ class BuildInfo:
         H: float,
         context: Context,
         act: ActiveSets,
-        fut: Mapping[int, tuple[Target, ...]],
+        fut: Mapping[int, tuple[Target, ...]] | Callable[[], Mapping[int, tuple[Target, ...]]],
         ranks: np.ndarray,
-        routes: dict[tuple[int, Stop], tuple[RouteStep, ...]],
-        tau: dict[tuple[int, Stop], float],
+        routes: _Routes | Callable[[], _Routes],
+        tau: dict[tuple[int, Stop], float] | Callable[[], dict[tuple[int, Stop], float]],
     ) -> None:
         self.time = time
         self.H = H
         self.context = context
-        self.routes = routes
-        self.tau = tau
         self._act = act
-        self._fut = fut
+        self._sources = {"fut": fut, "routes": routes, "tau": tau}
         self._ranks = ranks
         self._vid = [int(j) for j in context.veh_id]
+
+    def _made(self, name: str) -> Any:
+        src = self._sources[name]
+        return src() if callable(src) else src
+
+    @functools.cached_property
+    def routes(self) -> dict[tuple[int, Stop], tuple[RouteStep, ...]]:
+        """The simulated future route of every pair, by (vehicle id, target)."""
+        return self._made("routes")
+
+    @functools.cached_property
+    def tau(self) -> dict[tuple[int, Stop], float]:
+        """``τ̂_{j,g}`` of every pair, by (vehicle id, target)."""
+        return self._made("tau")
 
     def _by_id(self, sets: Mapping[int, Sequence[Target]]) -> dict[int, tuple[Stop, ...]]:
         ctx = self.context
@@ -1006,7 +988,7 @@ class BuildInfo:
 
     @functools.cached_property
     def future(self) -> dict[int, tuple[Stop, ...]]:
-        return self._by_id(self._fut)
+        return self._by_id(self._made("fut"))
 
     @functools.cached_property
     def ranks(self) -> dict[int, tuple[int, ...]]:
@@ -1033,8 +1015,9 @@ def build_subproblem(
 ) -> tuple[Subproblem, BuildInfo]:
     """Algorithm 1, steps 1-4: the subproblem of the full solve at ``state.time`` (spec §2.2-2.7).
 
-    ``reference`` runs the straightforward implementation of every step the fast path changes
-    (the equivalence tests compare the two); both give the same subproblem, bit for bit.
+    By default the vectorized fast path of :mod:`solvers.rhc_fast` computes it; ``reference`` runs the
+    straightforward steps of this module instead (the equivalence tests compare the two: the same
+    subproblem, bit for bit).
 
     Returns
     -------
@@ -1042,12 +1025,14 @@ def build_subproblem(
     sets ``Φ_j``, ``F_j``, ``S_j``, ``T_{k,j}`` and every pair's simulated future route.
     """
     ctx = make_context(state, params, objective) if ctx is None else ctx
+    if not reference:
+        from solvers.rhc_fast import build_fast  # it builds on this module's steps
+
+        return build_fast(ctx, params)
     H = planning_horizon(ctx)
-    act = active_targets(
-        ctx, H, sticky=params.sticky_target, own_drop=params.loaded_never_idle, reference=reference
-    )
+    act = active_targets(ctx, H, sticky=params.sticky_target, own_drop=params.loaded_never_idle)
     ranks, _ = priority_ranks(ctx, params.b, params.gamma)
-    fut = future_sets(ctx, ranks, reference=reference)
+    fut = future_sets(ctx, ranks)
     if params.exclusive_future:
         holder, charge = held_pickup_charges(ctx, fut)
     pv, pk, pp, rr, ff, tt = [], [], [], [], [], []
@@ -1057,7 +1042,7 @@ def build_subproblem(
         j = int(ctx.veh_id[k])
         for g in act.active[k]:
             r, tau = immediate_reward(ctx, k, g)
-            f, steps = future_route(ctx, k, g, fut[k], reference=reference)
+            f, steps = future_route(ctx, k, g, fut[k])
             if params.exclusive_future and g[0] == _PICK and int(holder[g[1]]) not in (-1, k):
                 f -= float(charge[g[1]])
             if g[0] == _PICK and ctx.ride_cost[k] > 0:  # its own ride (A31, ride_charge)
@@ -1078,8 +1063,8 @@ def build_subproblem(
         idle=_idle_options(ctx, act.active, params.loaded_never_idle),
     )
     info = BuildInfo(ctx.t, H, ctx, act, fut, ranks, routes, taus)
-    if reference:  # the straightforward build lists every set by vehicle id up front
-        info.horizon_points, info.raw_active, info.active, info.future, info.ranks  # noqa: B018
+    # The straightforward build lists every set by vehicle id up front.
+    info.horizon_points, info.raw_active, info.active, info.future, info.ranks  # noqa: B018
     return sp, info
 
 

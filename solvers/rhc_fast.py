@@ -1,0 +1,412 @@
+"""The fast path of the RHC build: the subproblem of :func:`solvers.rhc_build.build_subproblem`, from arrays.
+
+:mod:`solvers.rhc_build` spells Algorithm 1 out step by step, one vehicle and one target at a time;
+it is the reference. This module computes the same subproblem, bit for bit, with the per-vehicle and
+per-pair Python loops replaced by array operations over all vehicles, points and pairs at once:
+
+- the horizon points of a vehicle whose ball ends on its own edge (most of them, since ``H_k`` is
+  the least travel time to any target) are computed for all such vehicles together; the others go
+  through :func:`~solvers.rhc_build.horizon_points`;
+- the active target sets are integer codes ``(vehicle, kind, row)``; their union, order and the
+  fallback are sorts and masks, not Python sets of tuples;
+- ``r``, ``τ̂``, the held-pickup charges and the idle options are computed for every pair at once,
+  with the same floating-point operations in the same order as the scalar reference;
+- a pair whose future set holds nothing besides its own target has ``F = 0`` without a walk; only
+  the others walk :func:`~solvers.rhc_build.future_route`;
+- what only logs and tests read (the sets by vehicle id, the routes, the points as
+  :class:`~rsopt.network.Point`) is assembled on first access.
+
+``tests/test_scale_equivalence.py`` checks the two builds equal on random states and whole runs.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from rsopt.model import Stop, StopKind
+from rsopt.network import Point
+from solvers.rhc_build import (
+    _DROP,
+    _PICK,
+    _ROW_CHUNK,
+    ZERO_M,
+    BuildInfo,
+    Context,
+    RouteStep,
+    Target,
+    _dmat,
+    _dpair,
+    _ends_of,
+    _own_drop_values,
+    _sub_ends,
+    drop_bonus,
+    future_owner,
+    future_route,
+    horizon_points,
+    out_degrees,
+    pick_bonus,
+    planning_horizon,
+    priority_ranks,
+)
+from solvers.rhc_params import RHCParams
+from solvers.subproblem import EPS_REL, Subproblem
+
+_SNAP = 1e-9  # meters: rsopt.network's snap of an offset to the junction at an edge end
+
+
+class ActivePairs:
+    """The active target sets of all vehicles as sorted arrays (vehicle index, kind, row).
+
+    Pairs are in the canonical order: by vehicle index, drops before picks, rows ascending (rows
+    ascend with passenger id within a vehicle's drops and among the waiting). ``points`` and ``raw``
+    are kept as arrays too and listed per vehicle on first access, as
+    :class:`~solvers.rhc_build.ActiveSets` lists them.
+    """
+
+    def __init__(self, ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.ndarray,
+                 raw: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                 pts: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> None:
+        self.vehicle, self.kind, self.row = vehicle, kind, row
+        self._ctx = ctx
+        self._raw = raw  # vehicles in need, then the raw argmax pairs (vehicle, kind, row)
+        self._pts = pts  # owner vehicle index, node, edge, offset
+
+    @functools.cached_property
+    def points(self) -> dict[int, tuple[Point, ...]]:
+        owner, node, edge, off = self._pts
+        out: dict[int, list[Point]] = {}
+        for k, n, e, o in zip(owner.tolist(), node.tolist(), edge.tolist(), off.tolist(), strict=True):
+            out.setdefault(k, []).append(Point(n, e, o))
+        return {k: tuple(v) for k, v in out.items()}
+
+    @functools.cached_property
+    def raw(self) -> dict[int, tuple[Target, ...]]:
+        need, rv, rk, rr = self._raw
+        return _group(need.tolist(), rv, rk, rr)
+
+    @functools.cached_property
+    def active(self) -> dict[int, tuple[Target, ...]]:
+        return _group(range(self._ctx.n_vehicles), self.vehicle, self.kind, self.row)
+
+
+def _group(keys: object, vehicle: np.ndarray, kind: np.ndarray, row: np.ndarray) -> dict[int, tuple[Target, ...]]:
+    out: dict[int, list[Target]] = {int(k): [] for k in keys}  # type: ignore[attr-defined]
+    for k, g, r in zip(vehicle.tolist(), kind.tolist(), row.tolist(), strict=True):
+        out[k].append((g, r))
+    return {k: tuple(v) for k, v in out.items()}
+
+
+# ============================================================================ pair codes
+class _Codes:
+    """``(vehicle, kind, row)`` as one integer whose order is the canonical pair order."""
+
+    def __init__(self, ctx: Context) -> None:
+        self.m = max(ctx.n_waiting, len(ctx.onb_id), 1)
+
+    def encode(self, vehicle: np.ndarray, kind: np.ndarray, row: np.ndarray) -> np.ndarray:
+        return (vehicle.astype(np.int64) * 2 + kind) * self.m + row
+
+    def decode(self, code: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        vk, row = np.divmod(code, self.m)
+        vehicle, kind = np.divmod(vk, 2)
+        return vehicle, kind, row
+
+
+# ============================================================================ horizon points
+def horizon_point_arrays(ctx: Context, H: float, need: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The horizon points of the vehicles ``need`` (ascending indices) as arrays, grouped by vehicle.
+
+    Returns ``(owner, node, edge, offset)``; each vehicle's points in the order of
+    :func:`~solvers.rhc_build.horizon_points`. Vehicles whose ball ends on their own edge get the
+    one point ahead at once; a radius that is not positive and finite gives the vehicle's position.
+    """
+    net = ctx.net
+    radius = ctx.speed[need] * H
+    node = np.fromiter((ctx.veh_pos[k].node for k in need.tolist()), np.int64, len(need))
+    edge = np.fromiter((ctx.veh_pos[k].edge for k in need.tolist()), np.int64, len(need))
+    off = np.fromiter((ctx.veh_pos[k].offset for k in need.tolist()), np.float64, len(need))
+    with np.errstate(invalid="ignore"):
+        trivial = ~((radius > 0) & np.isfinite(radius))
+    tol = EPS_REL * np.maximum(1.0, np.abs(np.where(trivial, 0.0, radius)))
+    on_edge = edge >= 0
+    e = np.where(on_edge, edge, 0)
+    length = net.edge_length[e]
+    with np.errstate(invalid="ignore"):
+        ahead = ~trivial & on_edge & (radius < (length - off) - tol)
+    general = ~trivial & ~ahead
+    # The point ahead on the own edge: rsopt.network.edge_point's snapping to either end.
+    a_off = off + np.where(ahead, radius, 0.0)
+    a_node = np.where(a_off <= _SNAP, net.edge_from[e], np.where(a_off >= length - _SNAP, net.edge_to[e], -1))
+    a_edge = np.where(a_node >= 0, -1, e)
+    a_off = np.where(a_node >= 0, 0.0, a_off)
+    one = trivial | ahead
+    parts_owner = [need[one]]
+    parts_node = [np.where(ahead, a_node, node)[one]]
+    parts_edge = [np.where(ahead, a_edge, edge)[one]]
+    parts_off = [np.where(ahead, a_off, off)[one]]
+    if general.any():
+        deg = out_degrees(net)
+        for k, r in zip(need[general].tolist(), radius[general].tolist(), strict=True):
+            pts = horizon_points(net, ctx.veh_pos[k], r, out_degree=deg)
+            parts_owner.append(np.full(len(pts), k, dtype=np.int64))
+            parts_node.append(np.fromiter((p.node for p in pts), np.int64, len(pts)))
+            parts_edge.append(np.fromiter((p.edge for p in pts), np.int64, len(pts)))
+            parts_off.append(np.fromiter((p.offset for p in pts), np.float64, len(pts)))
+    owner = np.concatenate(parts_owner)
+    order = np.argsort(owner, kind="stable")
+    return (owner[order], np.concatenate(parts_node)[order], np.concatenate(parts_edge)[order],
+            np.concatenate(parts_off)[order])
+
+
+# ============================================================================ active target sets
+def active_pairs(ctx: Context, H: float, *, sticky: bool, own_drop: bool) -> ActivePairs:
+    """:func:`~solvers.rhc_build.active_targets`, for all vehicles at once."""
+    a, w, o = ctx.n_vehicles, ctx.n_waiting, len(ctx.onb_id)
+    codes = _Codes(ctx)
+    empty = np.zeros(0, dtype=np.int64)
+    need = np.flatnonzero((ctx.load > 0) | (ctx.can_pick & (w > 0)))
+    pts: tuple[np.ndarray, ...] = (empty, empty, empty, np.zeros(0))
+    raw_code = feas_code = empty
+    if math.isfinite(H) and len(need):
+        pts = horizon_point_arrays(ctx, H, need)
+        raw_code, fb_code = _score(ctx, H, pts, codes)
+        rv, rk, _ = codes.decode(raw_code)
+        keep = (rk == _DROP) | ctx.can_pick[rv]
+        feas_code = raw_code[keep]
+        # Vehicles in need without a feasible argmax take the fallback (the argmax over their drops).
+        has = np.zeros(a, dtype=bool)
+        has[rv[keep]] = True
+        fv, _, _ = codes.decode(fb_code)
+        feas_code = np.concatenate([feas_code, fb_code[~has[fv]]])
+    parts = [feas_code]
+    # Zero-distance feasible targets join directly.
+    zk, zw = np.nonzero((ctx.d_vw <= ZERO_M) & ctx.can_pick[:, None])
+    parts.append(codes.encode(zk, np.full(len(zk), _PICK), zw))
+    zo = np.flatnonzero(ctx.d_vo <= ZERO_M)
+    parts.append(codes.encode(ctx.onb_veh[zo], np.full(len(zo), _DROP), zo))
+    if sticky:
+        parts.append(_sticky_codes(ctx, codes))
+    code = np.unique(np.concatenate(parts))
+    if own_drop and o:
+        pv, pk, _ = codes.decode(code)
+        has_drop = np.zeros(a, dtype=bool)
+        has_drop[pv[pk == _DROP]] = True
+        lacking = np.flatnonzero((ctx.load > 0) & ~has_drop)
+        if len(lacking):
+            t_own = ctx.t + H if math.isfinite(H) else ctx.t
+            rows = _best_own_drops(ctx, lacking, _own_drop_values(ctx, t_own))
+            got = rows >= 0
+            code = np.unique(np.concatenate([code, codes.encode(lacking[got], np.full(int(got.sum()), _DROP),
+                                                                rows[got])]))
+    vehicle, kind, row = codes.decode(code)
+    rv, rk, rr = codes.decode(raw_code)
+    return ActivePairs(ctx, vehicle, kind, row, (need, rv, rk, rr), pts)  # type: ignore[arg-type]
+
+
+def _sticky_codes(ctx: Context, codes: _Codes) -> np.ndarray:
+    """The current target of every vehicle, where it is in ``Φ_j`` and reachable (A12)."""
+    ks: list[int] = []
+    kinds: list[int] = []
+    rows: list[int] = []
+    for k, u in enumerate(ctx.veh_target):
+        if u is None:
+            continue
+        if u.kind is StopKind.PICK:
+            r = ctx.wait_row.get(int(u.passenger), -1)
+            if r < 0 or not ctx.can_pick[k] or not math.isfinite(float(ctx.d_vw[k, r])):
+                continue
+            kinds.append(_PICK)
+        else:
+            r = ctx.onb_row.get(int(u.passenger), -1)
+            if r < 0 or int(ctx.onb_veh[r]) != k or not math.isfinite(float(ctx.d_vo[r])):
+                continue
+            kinds.append(_DROP)
+        ks.append(k)
+        rows.append(r)
+    return codes.encode(np.array(ks, dtype=np.int64), np.array(kinds, dtype=np.int64), np.array(rows, dtype=np.int64))
+
+
+def _best_own_drops(ctx: Context, vehicles: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Per vehicle: the onboard row of its reachable drop of largest ``V̄`` (ties: lowest id), -1 for none."""
+    cmax = ctx.d_oo.shape[1]
+    local = np.arange(cmax)[None, :]
+    valid = local < ctx.load[vehicles][:, None]
+    rows = np.where(valid, ctx.onb_start[vehicles][:, None] + local, 0)
+    valid &= np.isfinite(ctx.d_vo[rows])
+    v = np.where(valid, values[rows], -np.inf)
+    best = v.max(axis=1)
+    ok = valid.any(axis=1)
+    tol = EPS_REL * np.maximum(1.0, np.abs(np.where(ok, best, 0.0)))
+    first = np.argmax(valid & (v >= (best - tol)[:, None]), axis=1)
+    return np.where(ok, rows[np.arange(len(vehicles)), first], -1)
+
+
+def _score(ctx: Context, H: float, pts: tuple[np.ndarray, ...], codes: _Codes) -> tuple[np.ndarray, np.ndarray]:
+    """``V̄`` at every horizon point; the codes of the raw argmax pairs and of the drop-only fallback."""
+    owner, node, edge, off = pts
+    tH = ctx.t + H
+    w = ctx.n_waiting
+    cmax = ctx.d_oo.shape[1]
+    bp = pick_bonus(ctx, tH)
+    bd = drop_bonus(ctx, tH)
+    agew, ageo = ctx.age_w(tH), ctx.age_o(tH)
+    ew = _ends_of(ctx.net, np.array([p.node for p in ctx.wait_origin], dtype=np.int64),
+                  np.array([p.edge for p in ctx.wait_origin], dtype=np.int64),
+                  np.array([p.offset for p in ctx.wait_origin], dtype=np.float64))
+    eo = _ends_of(ctx.net, np.array([p.node for p in ctx.onb_dest], dtype=np.int64),
+                  np.array([p.edge for p in ctx.onb_dest], dtype=np.int64),
+                  np.array([p.offset for p in ctx.onb_dest], dtype=np.float64))
+    step = max(1, _ROW_CHUNK // max(1, w + cmax))
+    raw: list[np.ndarray] = []
+    fb: list[np.ndarray] = []
+    for lo in range(0, len(owner), step):
+        sl = slice(lo, lo + step)
+        fv = owner[sl]
+        ef = _ends_of(ctx.net, node[sl], edge[sl], off[sl])
+        n = len(fv)
+        local = np.arange(cmax)[None, :]
+        valid = local < ctx.load[fv][:, None]
+        orow = np.where(valid, ctx.onb_start[fv][:, None] + local, 0)
+        if cmax:
+            od = _sub_ends(eo, orow.ravel())
+            fa = _sub_ends(ef, np.repeat(np.arange(n), cmax))
+            d_fo = _dpair(ctx.net, fa, od).reshape(n, cmax)
+            reach = valid & np.isfinite(ctx.d_vo[orow])
+            vdrop = np.where(reach, ageo[orow] + ctx.prox(d_fo) + bd[orow], -np.inf)
+        else:
+            vdrop = np.zeros((n, 0))
+        if w:
+            d_fw = _dmat(ctx.net, ef, ew)
+            vpick = agew[None, :] + ctx.prox(d_fw) + bp[fv]
+            vpick = np.where(np.isfinite(ctx.d_vw[fv]), vpick, -np.inf)
+        else:
+            vpick = np.zeros((n, 0))
+        raw.append(_ties(np.concatenate([vdrop, vpick], axis=1), fv, cmax, orow, codes))
+        nopick = ~ctx.can_pick[fv]
+        if nopick.any() and cmax:
+            fb.append(_ties(np.where(nopick[:, None], vdrop, -np.inf), fv, cmax, orow, codes))
+    empty = np.zeros(0, dtype=np.int64)
+    return (np.unique(np.concatenate(raw)) if raw else empty, np.unique(np.concatenate(fb)) if fb else empty)
+
+
+def _ties(m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, codes: _Codes) -> np.ndarray:
+    """Codes of the targets within the tie tolerance of each row's maximum (as ``_collect_ties``)."""
+    if m.shape[1] == 0:
+        return np.zeros(0, dtype=np.int64)
+    best = m.max(axis=1)
+    ok = np.isfinite(best)
+    tol = 1e-9 * np.maximum(1.0, np.abs(np.where(ok, best, 0.0)))
+    r_idx, c_idx = np.nonzero((m >= (best - tol)[:, None]) & ok[:, None])
+    is_drop = c_idx < cmax
+    row = c_idx - cmax
+    if cmax:
+        row = np.where(is_drop, orow[r_idx, np.minimum(c_idx, cmax - 1)], row)
+    return codes.encode(fv[r_idx], np.where(is_drop, _DROP, _PICK), row)
+
+
+# ============================================================================ the subproblem
+def _discounts(delta: np.ndarray, length: float) -> np.ndarray:
+    """``λ(Δ)`` elementwise, with :func:`math.exp` as the scalar :func:`~solvers.rhc_build.discount`."""
+    if math.isinf(length):
+        return np.ones(len(delta))
+    return np.array([math.exp(-d / length) for d in delta.tolist()], dtype=np.float64)
+
+
+def build_fast(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
+    """:func:`~solvers.rhc_build.build_subproblem` on a context, vectorized; the same subproblem bit for bit."""
+    H = planning_horizon(ctx)
+    act = active_pairs(ctx, H, sticky=params.sticky_target, own_drop=params.loaded_never_idle)
+    ranks, _ = priority_ranks(ctx, params.b, params.gamma)
+    owner = future_owner(ctx, ranks)
+    pv, pk, pr = act.vehicle, act.kind, act.row
+    is_pick = pk == _PICK
+    wr = np.where(is_pick, pr, 0)  # a row index valid in the waiting tables (read only where is_pick)
+    orw = np.where(is_pick, 0, pr)
+    n = len(pv)
+    d = np.empty(n)
+    if ctx.n_waiting:
+        d[is_pick] = ctx.d_vw[pv[is_pick], pr[is_pick]]
+    if len(ctx.onb_id):
+        d[~is_pick] = ctx.d_vo[pr[~is_pick]]
+    tau = ctx.t + d / ctx.speed[pv]
+    r = np.empty(n)
+    if ctx.n_waiting:
+        r[is_pick] = ctx.mu_w * (ctx.T - (tau[is_pick] - ctx.phi[wr[is_pick]]))
+    if len(ctx.onb_id):
+        r[~is_pick] = ctx.mu_y * (ctx.T - (tau[~is_pick] - ctx.rho[orw[~is_pick]]))
+    # F: only pairs whose future set holds something besides their own target walk a route.
+    held = owner >= 0
+    n_fut = ctx.load + np.bincount(owner[held], minlength=ctx.n_vehicles)
+    in_fut = ~is_pick | (owner[wr] == pv) if ctx.n_waiting else ~is_pick
+    walk = np.flatnonzero(n_fut[pv] - in_fut > 0)
+    F = np.zeros(n)
+    steps_of: dict[int, tuple[RouteStep, ...]] = {}
+    if len(walk):
+        futures = _future_lists(ctx, owner, np.unique(pv[walk]))
+        for c, k, g, rw in zip(walk.tolist(), pv[walk].tolist(), pk[walk].tolist(), pr[walk].tolist(), strict=True):
+            F[c], steps_of[c] = future_route(ctx, k, (g, rw), futures[k])
+    if params.exclusive_future and ctx.n_waiting:
+        charge = _held_charges(ctx, owner)
+        taken = is_pick & (owner[wr] >= 0) & (owner[wr] != pv)
+        F[taken] = F[taken] - charge[wr[taken]]
+    rc = ctx.ride_cost[pv]
+    own_ride = is_pick & (rc > 0)
+    if own_ride.any():
+        F[own_ride] = F[own_ride] - _discounts(tau[own_ride] - ctx.t, ctx.lam_length) * rc[own_ride]
+    pid = np.where(is_pick, ctx.wait_id[wr] if ctx.n_waiting else 0, ctx.onb_id[orw] if len(ctx.onb_id) else 0)
+    idle = np.ones(ctx.n_vehicles, dtype=bool)
+    if params.loaded_never_idle:
+        idle[pv[~is_pick]] = False  # a drop pair is the vehicle's own: it is loaded
+    sp = Subproblem(
+        vehicles=ctx.veh_id, pair_vehicle=pv.astype(np.int64), pair_kind=pk.astype(np.int64),
+        pair_passenger=pid.astype(np.int64), r=r, F=F, tau=tau, reward_mode=params.mode, idle=idle,
+    )
+    fut = functools.partial(_future_lists, ctx, owner, np.arange(ctx.n_vehicles))
+    routes = functools.partial(_routes, ctx, pv, pk, pid, steps_of)
+    taus = functools.partial(_taus, ctx, pv, pk, pid, tau)
+    return sp, BuildInfo(ctx.t, H, ctx, act, fut, ranks, routes, taus)  # type: ignore[arg-type]
+
+
+def _future_lists(ctx: Context, owner: np.ndarray, vehicles: np.ndarray) -> dict[int, tuple[Target, ...]]:
+    """``T_{k,j}`` of the given vehicles: own drops, then the owned pickups in ascending row."""
+    out: dict[int, tuple[Target, ...]] = {}
+    held = np.flatnonzero(owner >= 0)
+    by = held[np.argsort(owner[held], kind="stable")]
+    so = owner[by]
+    for k in vehicles.tolist():
+        s, ld = int(ctx.onb_start[k]), int(ctx.load[k])
+        lo, hi = np.searchsorted(so, k, side="left"), np.searchsorted(so, k, side="right")
+        out[k] = tuple([(_DROP, o) for o in range(s, s + ld)] + [(_PICK, int(x)) for x in by[lo:hi].tolist()])
+    return out
+
+
+def _held_charges(ctx: Context, owner: np.ndarray) -> np.ndarray:
+    """:func:`~solvers.rhc_build.held_pickup_charges`' charge, from the owners of the waiting rows."""
+    charge = np.zeros(ctx.n_waiting)
+    rows = np.flatnonzero(owner >= 0)
+    if len(rows):
+        h = owner[rows]
+        tau = ctx.t + ctx.d_vw[h, rows] / ctx.speed[h]
+        rew = ctx.mu_w * (ctx.T - (tau - ctx.phi[rows]))
+        charge[rows] = _discounts(tau - ctx.t, ctx.lam_length) * rew
+    return charge
+
+
+def _stops(pk: np.ndarray, pid: np.ndarray) -> list[Stop]:
+    return [Stop.pick(i) if g == _PICK else Stop.drop(i) for g, i in zip(pk.tolist(), pid.tolist(), strict=True)]
+
+
+def _routes(ctx: Context, pv: np.ndarray, pk: np.ndarray, pid: np.ndarray,
+            steps_of: dict[int, tuple[RouteStep, ...]]) -> dict[tuple[int, Stop], tuple[RouteStep, ...]]:
+    vid = ctx.veh_id[pv].tolist()
+    return {(j, s): steps_of.get(c, ()) for c, (j, s) in enumerate(zip(vid, _stops(pk, pid), strict=True))}
+
+
+def _taus(ctx: Context, pv: np.ndarray, pk: np.ndarray, pid: np.ndarray,
+          tau: np.ndarray) -> dict[tuple[int, Stop], float]:
+    vid = ctx.veh_id[pv].tolist()
+    return {(j, s): x for j, s, x in zip(vid, _stops(pk, pid), tau.tolist(), strict=True)}
+
