@@ -73,11 +73,11 @@ class _Ends:
 
 
 def _ends(net: RoadNetwork, pts: Sequence[Point]) -> _Ends:
-    n = len(pts)
-    node = np.fromiter((p.node for p in pts), np.int64, n)
-    edge = np.fromiter((p.edge for p in pts), np.int64, n)
-    off = np.fromiter((p.offset for p in pts), np.float64, n)
-    return _ends_of(net, node, edge, off)
+    if not len(pts):
+        return _ends_of(net, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    node, edge, off = zip(*pts, strict=True)
+    return _ends_of(net, np.array(node, dtype=np.int64), np.array(edge, dtype=np.int64),
+                    np.array(off, dtype=np.float64))
 
 
 def _ends_of(net: RoadNetwork, node: np.ndarray, edge: np.ndarray, off: np.ndarray) -> _Ends:
@@ -220,6 +220,10 @@ class Context:
     wait_row: Mapping[int, int]
     onb_row: Mapping[int, int]
     ride_cost: np.ndarray  # (A,) ride_charge·μ_y·Ŷ_j: what a pickup's own ride is charged, undiscounted
+    # where paths from and to the vehicles, waiting origins and onboard destinations meet the graph
+    ends_v: _Ends
+    ends_w: _Ends
+    ends_o: _Ends
 
     @property
     def n_vehicles(self) -> int:
@@ -303,15 +307,15 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
     vids = sorted(state.vehicles)
     vehs = [state.vehicles[j] for j in vids]
     a = len(vehs)
-    load = np.array([v.load for v in vehs], dtype=np.int64)
-    cap = np.array([v.capacity for v in vehs], dtype=np.int64)
-    speed = np.array([v.speed for v in vehs], dtype=np.float64)
+    load = np.fromiter((v.load for v in vehs), np.int64, a)
+    cap = np.fromiter((v.capacity for v in vehs), np.int64, a)
+    speed = np.fromiter((v.speed for v in vehs), np.float64, a)
     if a and not (np.all(np.isfinite(speed)) and speed.min() > 0):
         raise InputError("RHC state: every vehicle speed must be finite and > 0")
     for v in vehs:
         if len(v.onboard) != v.load or v.load > v.capacity:
             raise InputError(f"RHC state: vehicle {v.id} has load {v.load} but {len(v.onboard)} on board")
-    leaving = np.array([v.leaving for v in vehs], dtype=bool)
+    leaving = np.fromiter((v.leaving for v in vehs), bool, a)
     can_pick = (load < cap) & ~leaving
     veh_pos = tuple(v.position for v in vehs)
 
@@ -343,7 +347,7 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
     eo = _ends(net, odest)
     d_vw = _dmat(net, ev, ew)
     if len(onb):
-        d_vo = _dpair(net, _ends(net, [veh_pos[k] for k in onb_veh]), eo)
+        d_vo = _dpair(net, _sub_ends(ev, onb_veh), eo)
     else:
         d_vo = np.zeros(0)
     d_ww = _dmat(net, ew, ew)
@@ -352,8 +356,9 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
     cmax = int(load.max()) if a else 0
     d_oo = np.full((len(onb), cmax), np.inf)
     if len(onb) and cmax:
-        rows = np.repeat(np.arange(len(onb)), load[onb_veh])
-        local = np.concatenate([np.arange(load[k]) for k in onb_veh]).astype(np.int64)
+        counts = load[onb_veh]
+        rows = np.repeat(np.arange(len(onb)), counts)
+        local = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)  # 0..load-1 per row
         cols = onb_start[onb_veh[rows]] + local
         d_oo[rows, local] = _dpair(net, _sub_ends(eo, rows), _sub_ends(eo, cols))
 
@@ -384,7 +389,7 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
         onb_id=onb_id, onb_veh=onb_veh, onb_dest=tuple(odest), rho=rho,
         d_vw=d_vw, d_vo=d_vo, d_ww=d_ww, d_wo=d_wo, d_ow=d_ow, d_oo=d_oo, nb_w=nb_w, nb_o=nb_o,
         wait_row={int(i): r for r, i in enumerate(wids)}, onb_row={int(i): r for r, i in enumerate(onb_id)},
-        ride_cost=ride_cost,
+        ride_cost=ride_cost, ends_v=ev, ends_w=ew, ends_o=eo,
     )
 
 

@@ -125,9 +125,8 @@ def horizon_point_arrays(ctx: Context, H: float, need: np.ndarray) -> tuple[np.n
     """
     net = ctx.net
     radius = ctx.speed[need] * H
-    node = np.fromiter((ctx.veh_pos[k].node for k in need.tolist()), np.int64, len(need))
-    edge = np.fromiter((ctx.veh_pos[k].edge for k in need.tolist()), np.int64, len(need))
-    off = np.fromiter((ctx.veh_pos[k].offset for k in need.tolist()), np.float64, len(need))
+    edge, off = ctx.ends_v.edge[need], ctx.ends_v.offset[need]
+    node = np.where(edge >= 0, -1, ctx.ends_v.exit_node[need])
     with np.errstate(invalid="ignore"):
         trivial = ~((radius > 0) & np.isfinite(radius))
     tol = EPS_REL * np.maximum(1.0, np.abs(np.where(trivial, 0.0, radius)))
@@ -253,12 +252,7 @@ def _score(ctx: Context, H: float, pts: tuple[np.ndarray, ...], codes: _Codes) -
     bp = pick_bonus(ctx, tH)
     bd = drop_bonus(ctx, tH)
     agew, ageo = ctx.age_w(tH), ctx.age_o(tH)
-    ew = _ends_of(ctx.net, np.array([p.node for p in ctx.wait_origin], dtype=np.int64),
-                  np.array([p.edge for p in ctx.wait_origin], dtype=np.int64),
-                  np.array([p.offset for p in ctx.wait_origin], dtype=np.float64))
-    eo = _ends_of(ctx.net, np.array([p.node for p in ctx.onb_dest], dtype=np.int64),
-                  np.array([p.edge for p in ctx.onb_dest], dtype=np.int64),
-                  np.array([p.offset for p in ctx.onb_dest], dtype=np.float64))
+    ew, eo = ctx.ends_w, ctx.ends_o
     step = max(1, _ROW_CHUNK // max(1, w + cmax))
     raw: list[np.ndarray] = []
     fb: list[np.ndarray] = []
