@@ -45,7 +45,6 @@ from solvers.rhc_build import (
     drop_bonus,
     future_owner,
     future_route,
-    horizon_points,
     out_degrees,
     pick_bonus,
     planning_horizon,
@@ -147,17 +146,61 @@ def horizon_point_arrays(ctx: Context, H: float, need: np.ndarray) -> tuple[np.n
     parts_edge = [np.where(ahead, a_edge, edge)[one]]
     parts_off = [np.where(ahead, a_off, off)[one]]
     if general.any():
-        deg = out_degrees(net)
-        for k, r in zip(need[general].tolist(), radius[general].tolist(), strict=True):
-            pts = horizon_points(net, ctx.veh_pos[k], r, out_degree=deg)
-            parts_owner.append(np.full(len(pts), k, dtype=np.int64))
-            parts_node.append(np.fromiter((p.node for p in pts), np.int64, len(pts)))
-            parts_edge.append(np.fromiter((p.edge for p in pts), np.int64, len(pts)))
-            parts_off.append(np.fromiter((p.offset for p in pts), np.float64, len(pts)))
+        for part, more in zip((parts_owner, parts_node, parts_edge, parts_off),
+                              _frontiers(ctx, need[general], radius[general], tol[general]), strict=True):
+            part.append(more)
     owner = np.concatenate(parts_owner)
     order = np.argsort(owner, kind="stable")
     return (owner[order], np.concatenate(parts_node)[order], np.concatenate(parts_edge)[order],
             np.concatenate(parts_off)[order])
+
+
+def _frontiers(ctx: Context, ks: np.ndarray, radius: np.ndarray, tol: np.ndarray) -> tuple[np.ndarray, ...]:
+    """:func:`~solvers.rhc_build.horizon_points` of the vehicles ``ks`` whose ball leaves their edge, together.
+
+    Junctions at distance ``radius`` (within ``tol``), the point of every edge the frontier crosses
+    (snapped as :meth:`~rsopt.network.RoadNetwork.edge_point` snaps), dead ends inside the ball;
+    duplicates merged, sorted junctions first, then by ``(edge, offset)``; the position itself for
+    an empty frontier. Returns ``(owner, node, edge, offset)`` grouped by vehicle.
+    """
+    net = ctx.net
+    ev = ctx.ends_v
+    x_edge, x_off = ev.edge[ks], ev.offset[ks]
+    dist = ev.pre[ks][:, None] + net.dist[ev.exit_node[ks]]  # d(x_j, n), as RoadNetwork.distances_from
+    r, tl = radius[:, None], tol[:, None]
+    jv, jn = np.nonzero(np.abs(dist - r) <= tl)
+    da = dist[:, net.edge_from]
+    length = net.edge_length[None, :]
+    cross = (da < r - tl) & (r + tl < da + length)
+    cv, ce = np.nonzero(cross)
+    c_off = radius[cv] - da[cv, ce]
+    keep = ~((ce == x_edge[cv]) & (c_off >= x_off[cv]))  # ahead on the own edge: inside the ball
+    cv, ce, c_off = cv[keep], ce[keep], c_off[keep]
+    lo_end, hi_end = c_off <= _SNAP, c_off >= net.edge_length[ce] - _SNAP
+    c_node = np.where(lo_end, net.edge_from[ce], np.where(hi_end, net.edge_to[ce], -1))
+    c_edge = np.where(c_node >= 0, -1, ce)
+    c_off = np.where(c_node >= 0, 0.0, c_off)
+    dead = out_degrees(net) == 0
+    dv, dn = np.nonzero(dead[None, :] & (dist < r - tl))
+    v = np.concatenate([jv, cv, dv])
+    node = np.concatenate([jn, c_node, dn]).astype(np.int64)
+    edge = np.concatenate([np.full(len(jv), -1), c_edge, np.full(len(dv), -1)]).astype(np.int64)
+    off = np.concatenate([np.zeros(len(jv)), c_off, np.zeros(len(dv))])
+    is_edge = edge >= 0
+    order = np.lexsort((off, np.where(is_edge, edge, node), is_edge, v))
+    v, node, edge, off = v[order], node[order], edge[order], off[order]
+    first = np.ones(len(v), dtype=bool)
+    first[1:] = (v[1:] != v[:-1]) | (node[1:] != node[:-1]) | (edge[1:] != edge[:-1]) | (off[1:] != off[:-1])
+    v, node, edge, off = v[first], node[first], edge[first], off[first]
+    none = np.setdiff1d(np.arange(len(ks)), v)  # an empty frontier: the position itself
+    if len(none):
+        v = np.concatenate([v, none])
+        node = np.concatenate([node, np.where(x_edge[none] >= 0, -1, ev.exit_node[ks][none])])
+        edge = np.concatenate([edge, x_edge[none]])
+        off = np.concatenate([off, x_off[none]])
+        order = np.argsort(v, kind="stable")
+        v, node, edge, off = v[order], node[order], edge[order], off[order]
+    return ks[v], node, edge, off
 
 
 # ============================================================================ active target sets

@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import instances
 from rsopt.methods import make_policy
 from rsopt.metrics import passenger_table
-from rsopt.model import Objective
+from rsopt.model import Objective, PassengerView, StateView, Stop, VehicleView
+from rsopt.network import Point, RoadNetwork, build_network, grid_network, node_point
 from rsopt.simulator import RunResult, StopRule, simulate
+from solvers.rhc_build import build_subproblem
+from solvers.rhc_params import CHOSEN, PAPER
 
 #: Columns of the decision log that hold wall-clock times (the only ones allowed to differ).
 TIMING = ("wall_s", "build_s", "solve_s")
@@ -53,3 +62,88 @@ def test_reference_flag_is_not_a_recorded_parameter() -> None:
         fast, ref = make_policy(method), make_policy(method)
         ref.reference = True  # type: ignore[attr-defined]
         assert fast.parameters == ref.parameters
+
+
+# ---------------------------------------------------------------------------------------- single builds
+def _grid_with_spur(rows: int, cols: int, spacing: float, *, spur: bool) -> RoadNetwork:
+    """A two-way grid; with ``spur``, plus a one-way street into a dead end (unreachable from it)."""
+    grid = grid_network(rows, cols, spacing)
+    if not spur:
+        return grid
+    node_ids = [f"n{i}" for i in range(grid.n_nodes)] + ["spur"]
+    xy = np.vstack([grid.node_xy, [[-spacing, 0.0]]])
+    edges = [(f"e{e}", int(grid.edge_from[e]), int(grid.edge_to[e]), float(grid.edge_length[e]), 10.0)
+             for e in range(grid.n_edges)]
+    edges.append(("to-spur", 0, grid.n_nodes, 1.5 * spacing, 10.0))
+    return build_network("spur", node_ids, xy, edges)
+
+
+def _random_state(seed: int, side: int, n_veh: int, n_wait: int) -> StateView:
+    """A state with plans, leaving vehicles, dead ends and exact ties (quarter offsets, integer times)."""
+    rng = np.random.default_rng(seed)
+    net = _grid_with_spur(side, side + 1, float(rng.choice([1.0, 2.0])), spur=bool(rng.random() < 0.5))
+
+    def point() -> Point:
+        if rng.random() < 0.4:
+            return node_point(int(rng.integers(net.n_nodes)))
+        e = int(rng.integers(net.n_edges))
+        return net.edge_point(e, float(rng.choice([0.25, 0.5, 0.75])) * float(net.edge_length[e]))
+
+    t = 30.0
+    waiting = {}
+    pid = 0
+    onboard: dict[int, PassengerView] = {}
+    vehicles: dict[int, VehicleView] = {}
+    loads = []
+    for j in range(n_veh):
+        cap = int(rng.integers(1, 5))
+        load = int(rng.integers(0, cap + 1))
+        ids = tuple(range(pid, pid + load))
+        for i in ids:
+            rho = t - float(rng.integers(0, 20))
+            onboard[i] = PassengerView(i, rho - float(rng.integers(0, 10)), point(), point(), j, rho)
+        pid += load
+        loads.append((j, cap, ids))
+    wait_ids = list(range(pid, pid + n_wait))
+    for i in wait_ids:
+        waiting[i] = PassengerView(i, t - float(rng.integers(0, 20)), point(), None)
+    for j, cap, ids in loads:
+        u = rng.random()
+        plan: tuple[Stop, ...] = ()
+        if u < 0.35 and ids:
+            plan = (Stop.drop(int(rng.choice(ids))),)
+        elif u < 0.7 and wait_ids:
+            plan = (Stop.pick(int(rng.choice(wait_ids))),)
+        speed = float(rng.choice([0.5, 1.0, 2.0]))
+        vehicles[j] = VehicleView(j, point(), len(ids), cap, speed, ids, plan, bool(rng.random() < 0.1))
+    return StateView(t, net, vehicles, waiting, dict(sorted(onboard.items())))
+
+
+PRESETS = {"paper": PAPER, "chosen": CHOSEN,
+           "chosen+ride": dataclasses.replace(CHOSEN, ride_charge=1.0, discount_scale=5.0)}
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**31), side=st.integers(2, 5), n_veh=st.integers(1, 12), n_wait=st.integers(0, 15),
+       preset=st.sampled_from(sorted(PRESETS)), omega=st.sampled_from([0.05, 0.5, 0.95]),
+       D=st.sampled_from([3.0, 10.0]), discount=st.sampled_from(["none", "exp"]))
+def test_fast_build_equals_reference(seed: int, side: int, n_veh: int, n_wait: int, preset: str, omega: float,
+                                     D: float, discount: str) -> None:
+    """On random states the fast build gives the reference's subproblem bit for bit, and the same sets."""
+    state = _random_state(seed, side, n_veh, n_wait)
+    params = dataclasses.replace(PRESETS[preset], D_m=D, discount=discount)
+    obj = Objective(omega=omega, w_max=10.0, y_max=10.0, horizon_T=100.0)
+    sp_f, info_f = build_subproblem(state, params, obj)
+    sp_r, info_r = build_subproblem(state, params, obj, reference=True)
+    for field in ("vehicles", "pair_vehicle", "pair_kind", "pair_passenger", "r", "F", "tau", "idle"):
+        a, b = getattr(sp_f, field), getattr(sp_r, field)
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), field
+    assert sp_f.reward_mode is sp_r.reward_mode
+    assert info_f.H == info_r.H or (math.isinf(info_f.H) and math.isinf(info_r.H))
+    assert info_f.horizon_points == info_r.horizon_points
+    assert info_f.raw_active == info_r.raw_active
+    assert info_f.active == info_r.active
+    assert info_f.future == info_r.future
+    assert info_f.ranks == info_r.ranks
+    assert info_f.routes == info_r.routes
+    assert info_f.tau == info_r.tau
