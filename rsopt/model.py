@@ -172,9 +172,13 @@ class Objective:
 
 
 # ---------------------------------------------------------------------------------------- state views
-@dataclass(frozen=True, slots=True)
-class VehicleView:
-    """What a policy may know of a vehicle at a decision epoch."""
+class VehicleView(NamedTuple):
+    """What a policy may know of a vehicle at a decision epoch.
+
+    A named tuple rather than a frozen dataclass: the simulator makes one per vehicle at every
+    epoch, and at a thousand vehicles the dataclass's field-by-field frozen init was a tenth of
+    the loop.
+    """
 
     id: int
     position: Point

@@ -24,7 +24,19 @@ from typing import Any
 import numpy as np
 
 from rsopt.errors import InputError, PolicyError
-from rsopt.model import IDLE, Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop, round_time
+from rsopt.model import (
+    IDLE,
+    Decision,
+    Event,
+    EventKind,
+    Objective,
+    Plan,
+    RunSetup,
+    StateView,
+    Stop,
+    StopKind,
+    round_time,
+)
 from rsopt.params import as_dict, configure
 from solvers.rhc_build import build_subproblem, make_context, threshold_rule, wake_horizon
 from solvers.rhc_params import CHOSEN, PAPER, RHCParams
@@ -202,16 +214,18 @@ class RHCPolicy:
                                                    "solver": self._solver_name, "trigger": trigger}
             return Decision({}, wake_at=self._pending_wake, kind="full", stats=stats)
         controls: dict[int, Plan] = {}
-        moving = np.asarray(sol.choice) >= 0
-        for k, j in enumerate(sp.vehicles):
-            c = int(sol.choice[k])
-            if c < 0:
-                plan: Plan = IDLE
-            else:
-                i = int(sp.pair_passenger[c])
-                plan = (Stop.drop(i),) if int(sp.pair_kind[c]) == 0 else (Stop.pick(i),)
-            if tuple(state.vehicles[int(j)].plan) != plan:
-                controls[int(j)] = plan
+        choice = np.asarray(sol.choice)
+        moving = choice >= 0
+        c = np.maximum(choice, 0)
+        kinds = np.where(moving, sp.pair_kind[c] if sp.n_pairs else -1, -1).tolist()
+        pids = np.where(moving, sp.pair_passenger[c] if sp.n_pairs else -1, -1).tolist()
+        for j, kind, i in zip(sp.vehicles.tolist(), kinds, pids, strict=True):
+            current = state.vehicles[j].plan
+            if kind < 0:
+                if current:
+                    controls[j] = IDLE
+            elif len(current) != 1 or current[0] != (kind, i):  # a Stop is a (kind, passenger) tuple
+                controls[j] = (Stop(StopKind(kind), i),)
         # Wake at the horizon of the vehicles that move (docs/formulation.md, departure 8): an idle
         # vehicle next to a target would otherwise re-wake the controller every H_k, for nothing.
         wake_h = info.H if moving.all() else wake_horizon(info.context, moving)

@@ -305,39 +305,39 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
     net = state.network
     t = float(state.time)
     vids = sorted(state.vehicles)
-    vehs = [state.vehicles[j] for j in vids]
-    a = len(vehs)
-    load = np.fromiter((v.load for v in vehs), np.int64, a)
-    cap = np.fromiter((v.capacity for v in vehs), np.int64, a)
-    speed = np.fromiter((v.speed for v in vehs), np.float64, a)
+    a = len(vids)
+    # One pass over the fleet (it is read at every epoch, for every vehicle).
+    fleet = list(zip(*[(v.load, v.capacity, v.speed, v.leaving, v.position, v.onboard, v.plan)
+                      for v in map(state.vehicles.__getitem__, vids)], strict=True)) or [()] * 7
+    load = np.array(fleet[0], dtype=np.int64)
+    cap = np.array(fleet[1], dtype=np.int64)
+    speed = np.array(fleet[2], dtype=np.float64)
     if a and not (np.all(np.isfinite(speed)) and speed.min() > 0):
         raise InputError("RHC state: every vehicle speed must be finite and > 0")
-    for v in vehs:
-        if len(v.onboard) != v.load or v.load > v.capacity:
-            raise InputError(f"RHC state: vehicle {v.id} has load {v.load} but {len(v.onboard)} on board")
-    leaving = np.fromiter((v.leaving for v in vehs), bool, a)
+    n_onb = np.array([len(x) for x in fleet[5]], dtype=np.int64)
+    bad = np.flatnonzero((n_onb != load) | (load > cap))
+    if len(bad):
+        k = int(bad[0])
+        raise InputError(f"RHC state: vehicle {vids[k]} has load {load[k]} but {n_onb[k]} on board")
+    leaving = np.array(fleet[3], dtype=bool)
     can_pick = (load < cap) & ~leaving
-    veh_pos = tuple(v.position for v in vehs)
+    veh_pos: tuple[Point, ...] = tuple(fleet[4])
 
     wids = sorted(state.waiting)
     wait = [state.waiting[i] for i in wids]
     phi = np.array([p.request_time for p in wait], dtype=np.float64)
     worig = tuple(p.origin for p in wait)
 
-    onb: list[tuple[int, int]] = []  # (vehicle index, passenger id)
-    for k, v in enumerate(vehs):
-        for i in sorted(v.onboard):
-            onb.append((k, int(i)))
-    onb_veh = np.array([k for k, _ in onb], dtype=np.int64)
-    onb_id = np.array([i for _, i in onb], dtype=np.int64)
-    odest: list[Point] = []
-    rho = np.empty(len(onb), dtype=np.float64)
-    for r, (_, i) in enumerate(onb):
-        p = state.onboard.get(i)
+    onb_veh = np.repeat(np.arange(a, dtype=np.int64), load)  # rows by (vehicle index, id)
+    onb_ids = [int(i) for ob in fleet[5] for i in sorted(ob)]
+    onb_id = np.array(onb_ids, dtype=np.int64)
+    passengers = [state.onboard.get(i) for i in onb_ids]
+    for i, p in zip(onb_ids, passengers, strict=True):
         if p is None or p.destination is None:
             raise InputError(f"RHC state: onboard passenger {i} has no known destination")
-        odest.append(p.destination)
-        rho[r] = p.pickup_time
+    odest: list[Point] = [p.destination for p in passengers]  # type: ignore[union-attr,misc]
+    rho = np.array([p.pickup_time for p in passengers], dtype=np.float64)  # type: ignore[union-attr]
+    onb = onb_ids
     if len(onb) and not np.all(np.isfinite(rho)):
         raise InputError("RHC state: an onboard passenger has no pickup time")
     onb_start = np.concatenate([[0], np.cumsum(load)[:-1]]).astype(np.int64) if a else np.zeros(0, np.int64)
@@ -384,11 +384,12 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
         y_max=objective.y_max, mu_w=objective.mu_w, mu_y=objective.mu_y, T=objective.horizon_T,
         lam_length=params.discount_length(objective),
         veh_id=np.array(vids, dtype=np.int64), veh_pos=veh_pos, load=load, cap=cap, speed=speed,
-        can_pick=can_pick, veh_target=tuple(v.target for v in vehs), onb_start=onb_start,
+        can_pick=can_pick, veh_target=tuple(p[0] if p else None for p in fleet[6]), onb_start=onb_start,
         wait_id=np.array(wids, dtype=np.int64), wait_origin=worig, phi=phi,
         onb_id=onb_id, onb_veh=onb_veh, onb_dest=tuple(odest), rho=rho,
         d_vw=d_vw, d_vo=d_vo, d_ww=d_ww, d_wo=d_wo, d_ow=d_ow, d_oo=d_oo, nb_w=nb_w, nb_o=nb_o,
-        wait_row={int(i): r for r, i in enumerate(wids)}, onb_row={int(i): r for r, i in enumerate(onb_id)},
+        wait_row=dict(zip(map(int, wids), range(len(wids)), strict=True)),
+        onb_row=dict(zip(onb_ids, range(len(onb_ids)), strict=True)),
         ride_cost=ride_cost, ends_v=ev, ends_w=ew, ends_o=eo,
     )
 
