@@ -44,7 +44,6 @@ from solvers.rhc_build import (
     _sub_ends,
     drop_bonus,
     future_owner,
-    future_route,
     out_degrees,
     pick_bonus,
     planning_horizon,
@@ -380,11 +379,12 @@ def build_fast(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
     in_fut = ~is_pick | (owner[wr] == pv) if ctx.n_waiting else ~is_pick
     walk = np.flatnonzero(n_fut[pv] - in_fut > 0)
     F = np.zeros(n)
-    steps_of: dict[int, tuple[RouteStep, ...]] = {}
+    steps_of: dict[int, list[tuple[Target, float, int, float, float]]] = {}
     if len(walk):
         futures = _future_lists(ctx, owner, np.unique(pv[walk]))
+        walker = _Walker(ctx)
         for c, k, g, rw in zip(walk.tolist(), pv[walk].tolist(), pk[walk].tolist(), pr[walk].tolist(), strict=True):
-            F[c], steps_of[c] = future_route(ctx, k, (g, rw), futures[k])
+            F[c], steps_of[c] = walker.route(k, (g, rw), futures[k])
     if params.exclusive_future and ctx.n_waiting:
         charge = _held_charges(ctx, owner)
         taken = is_pick & (owner[wr] >= 0) & (owner[wr] != pv)
@@ -405,6 +405,119 @@ def build_fast(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
     routes = functools.partial(_routes, ctx, pv, pk, pid, steps_of)
     taus = functools.partial(_taus, ctx, pv, pk, pid, tau)
     return sp, BuildInfo(ctx.t, H, ctx, act, fut, ranks, routes, taus)  # type: ignore[arg-type]
+
+
+class _Walker:
+    """:func:`~solvers.rhc_build.future_route` with the epoch's tables read once as Python floats.
+
+    The same operations on the same values in the same order, so the same ``F`` bit for bit; what
+    changes is where the operands come from: per-target lists of neighbours with their distance
+    terms ``μ·max(0, D − d)/D`` (computed once per target and epoch instead of once per visit),
+    and memoized distances between targets. Steps are returned as plain tuples.
+    """
+
+    def __init__(self, ctx: Context) -> None:
+        self.ctx = ctx
+        self.mu, self.D = ctx.mu, ctx.D
+        self.c_w = (1.0 - ctx.mu) / ctx.w_max
+        self.c_y = (1.0 - ctx.mu) / ctx.y_max
+        self.phi = ctx.phi.tolist()
+        self.rho = ctx.rho.tolist()
+        self._nb: dict[Target, tuple[list[int], list[float]]] = {}
+        self._d: dict[tuple[Target, Target], float] = {}
+
+    def _prox(self, d: float) -> float:
+        return self.mu * max(0.0, self.D - d) / self.D
+
+    def neighbours(self, h: Target) -> tuple[list[int], list[float]]:
+        """The look-ahead candidates of ``h`` (nearest waiting rows) and their distance terms."""
+        got = self._nb.get(h)
+        if got is None:
+            ctx = self.ctx
+            kind, row = h
+            nb, drow = (ctx.nb_w[row], ctx.d_ww[row]) if kind == _PICK else (ctx.nb_o[row], ctx.d_ow[row])
+            got = (nb.tolist(), [self._prox(x) for x in drow[nb].tolist()])
+            self._nb[h] = got
+        return got
+
+    def dist(self, a: Target, b: Target) -> float:
+        key = (a, b)
+        d = self._d.get(key)
+        if d is None:
+            d = self._d[key] = self.ctx.dist_between(a, b)
+        return d
+
+    def vbar(self, k: int, h: Target, d_to: float, t: float, load: int, ob: list[int], removed: set[int]) -> float:
+        """``_vbar_sim`` of :mod:`solvers.rhc_build`."""
+        ctx = self.ctx
+        kind, row = h
+        cap = int(ctx.cap[k])
+        if kind == _PICK:
+            age = (1.0 - self.mu) * (t - self.phi[row]) / ctx.w_max
+            n = cap - load - 1
+        else:
+            age = (1.0 - self.mu) * (t - self.rho[row]) / ctx.y_max
+            n = cap - load + 1
+        best = 0.0
+        taken = 0
+        if n > 0:
+            c_w, phi = self.c_w, self.phi
+            nb, prox = self.neighbours(h)
+            for m, pm in zip(nb, prox, strict=True):
+                if taken >= n:
+                    break
+                if m in removed:
+                    continue
+                taken += 1
+                best = max(best, c_w * (t - phi[m]) + pm)
+        c_y, rho = self.c_y, self.rho
+        for o in ob:
+            if kind == _DROP and o == row:
+                continue
+            best = max(best, c_y * (t - rho[o]) + self._prox(self.dist(h, (_DROP, o))))
+        return age + self._prox(d_to) + best
+
+    def route(self, k: int, g: Target, future: tuple[Target, ...]
+              ) -> tuple[float, list[tuple[Target, float, int, float, float]]]:
+        """``(F_{j,g}, steps)`` as :func:`~solvers.rhc_build.future_route`; a step is (target, τ, load, reward, λ)."""
+        ctx = self.ctx
+        v = float(ctx.speed[k])
+        tau = ctx.t + ctx.dist_from_vehicle(k, g) / v
+        kind, row = g
+        cap = int(ctx.cap[k])
+        load = int(ctx.load[k]) + (1 if kind == _PICK else -1)
+        ob = [o for o in ctx.onboard_rows(k) if not (kind == _DROP and o == row)]
+        removed = {row} if kind == _PICK else set()
+        rem = [h for h in future if h != g]
+        pos = g
+        total = 0.0
+        steps: list[tuple[Target, float, int, float, float]] = []
+        length, t0 = ctx.lam_length, ctx.t
+        ride = float(ctx.ride_cost[k])
+        while True:
+            eligible = [h for h in rem if h[0] == _DROP or load < cap]
+            if not eligible:
+                break
+            vals = [self.vbar(k, h, self.dist(pos, h), tau, load, ob, removed) for h in eligible]
+            best = max(vals)
+            tol = EPS_REL * max(1.0, abs(best))
+            theta = min(h for h, val in zip(eligible, vals, strict=True) if val >= best - tol)  # (kind, row) order
+            tau = tau + self.dist(pos, theta) / v
+            lam = 1.0 if math.isinf(length) else math.exp(-(tau - t0) / length)
+            t_kind, t_row = theta
+            if t_kind == _PICK:
+                rew = ctx.mu_w * (ctx.T - (tau - self.phi[t_row])) - ride
+                load += 1
+                removed.add(t_row)
+            else:
+                rew = ctx.mu_y * (ctx.T - (tau - self.rho[t_row]))
+                load -= 1
+                ob.remove(t_row)
+            total += lam * rew
+            pos = theta
+            rem.remove(theta)
+            steps.append((theta, tau, load, rew, lam))
+        return total, steps
 
 
 def _future_lists(ctx: Context, owner: np.ndarray, vehicles: np.ndarray) -> dict[int, tuple[Target, ...]]:
@@ -437,9 +550,11 @@ def _stops(pk: np.ndarray, pid: np.ndarray) -> list[Stop]:
 
 
 def _routes(ctx: Context, pv: np.ndarray, pk: np.ndarray, pid: np.ndarray,
-            steps_of: dict[int, tuple[RouteStep, ...]]) -> dict[tuple[int, Stop], tuple[RouteStep, ...]]:
+            steps_of: dict[int, list[tuple[Target, float, int, float, float]]],
+            ) -> dict[tuple[int, Stop], tuple[RouteStep, ...]]:
     vid = ctx.veh_id[pv].tolist()
-    return {(j, s): steps_of.get(c, ()) for c, (j, s) in enumerate(zip(vid, _stops(pk, pid), strict=True))}
+    return {(j, s): tuple(RouteStep(ctx.stop(h), tau, load, rew, lam) for h, tau, load, rew, lam in steps_of.get(c, ()))
+            for c, (j, s) in enumerate(zip(vid, _stops(pk, pid), strict=True))}
 
 
 def _taus(ctx: Context, pv: np.ndarray, pk: np.ndarray, pid: np.ndarray,
