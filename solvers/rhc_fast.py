@@ -423,7 +423,7 @@ class _Walker:
         self.c_y = (1.0 - ctx.mu) / ctx.y_max
         self.phi = ctx.phi.tolist()
         self.rho = ctx.rho.tolist()
-        self._nb: dict[Target, tuple[list[int], list[float]]] = {}
+        self._nb: dict[int, tuple[list[list[int]], list[list[float]]]] = {}
         self._d: dict[tuple[Target, Target], float] = {}
 
     def _prox(self, d: float) -> float:
@@ -431,14 +431,14 @@ class _Walker:
 
     def neighbours(self, h: Target) -> tuple[list[int], list[float]]:
         """The look-ahead candidates of ``h`` (nearest waiting rows) and their distance terms."""
-        got = self._nb.get(h)
-        if got is None:
+        kind, row = h
+        got = self._nb.get(kind)
+        if got is None:  # all rows of the kind at once (the same IEEE operations as _prox, elementwise)
             ctx = self.ctx
-            kind, row = h
-            nb, drow = (ctx.nb_w[row], ctx.d_ww[row]) if kind == _PICK else (ctx.nb_o[row], ctx.d_ow[row])
-            got = (nb.tolist(), [self._prox(x) for x in drow[nb].tolist()])
-            self._nb[h] = got
-        return got
+            nb, drows = (ctx.nb_w, ctx.d_ww) if kind == _PICK else (ctx.nb_o, ctx.d_ow)
+            got = (nb.tolist(), ctx.prox(np.take_along_axis(drows, nb, axis=1)).tolist())
+            self._nb[kind] = got
+        return got[0][row], got[1][row]
 
     def dist(self, a: Target, b: Target) -> float:
         key = (a, b)
@@ -526,10 +526,12 @@ def _future_lists(ctx: Context, owner: np.ndarray, vehicles: np.ndarray) -> dict
     held = np.flatnonzero(owner >= 0)
     by = held[np.argsort(owner[held], kind="stable")]
     so = owner[by]
-    for k in vehicles.tolist():
-        s, ld = int(ctx.onb_start[k]), int(ctx.load[k])
-        lo, hi = np.searchsorted(so, k, side="left"), np.searchsorted(so, k, side="right")
-        out[k] = tuple([(_DROP, o) for o in range(s, s + ld)] + [(_PICK, int(x)) for x in by[lo:hi].tolist()])
+    lo = np.searchsorted(so, vehicles, side="left").tolist()
+    hi = np.searchsorted(so, vehicles, side="right").tolist()
+    rows = by.tolist()
+    starts, loads = ctx.onb_start[vehicles].tolist(), ctx.load[vehicles].tolist()
+    for k, s, ld, a, b in zip(vehicles.tolist(), starts, loads, lo, hi, strict=True):
+        out[k] = tuple([(_DROP, o) for o in range(s, s + ld)] + [(_PICK, x) for x in rows[a:b]])
     return out
 
 

@@ -152,7 +152,8 @@ class Subproblem:
     @property
     def joint_choices(self) -> int:
         """``Π_j |S_j⁺|``: the joint choices enumeration visits (exclusivity not applied)."""
-        return math.prod(int(k) for k in self.options)
+        values, counts = np.unique(self.options, return_counts=True)  # few distinct sizes: Π v^c is cheap
+        return math.prod(int(v) ** int(c) for v, c in zip(values, counts, strict=True))
 
     def exclusivity_groups(self) -> list[np.ndarray]:
         """Pair indices of each passenger's pickup that more than one vehicle may choose."""
