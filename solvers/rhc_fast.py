@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from rsopt.model import Stop, StopKind
+from rsopt.model import Stop
 from rsopt.network import Point
 from solvers.rhc_build import (
     _DROP,
@@ -249,25 +249,23 @@ def active_pairs(ctx: Context, H: float, *, sticky: bool, own_drop: bool) -> Act
 
 def _sticky_codes(ctx: Context, codes: _Codes) -> np.ndarray:
     """The current target of every vehicle, where it is in ``Φ_j`` and reachable (A12)."""
-    ks: list[int] = []
-    kinds: list[int] = []
-    rows: list[int] = []
-    for k, u in enumerate(ctx.veh_target):
-        if u is None:
-            continue
-        if u.kind is StopKind.PICK:
-            r = ctx.wait_row.get(int(u.passenger), -1)
-            if r < 0 or not ctx.can_pick[k] or not math.isfinite(float(ctx.d_vw[k, r])):
-                continue
-            kinds.append(_PICK)
-        else:
-            r = ctx.onb_row.get(int(u.passenger), -1)
-            if r < 0 or int(ctx.onb_veh[r]) != k or not math.isfinite(float(ctx.d_vo[r])):
-                continue
-            kinds.append(_DROP)
-        ks.append(k)
-        rows.append(r)
-    return codes.encode(np.array(ks, dtype=np.int64), np.array(kinds, dtype=np.int64), np.array(rows, dtype=np.int64))
+    a = ctx.n_vehicles
+    kind = np.fromiter((-1 if u is None else u[0] for u in ctx.veh_target), np.int64, a)
+    pid = np.fromiter((-1 if u is None else u[1] for u in ctx.veh_target), np.int64, a)
+    row = np.full(a, -1, dtype=np.int64)
+    pick = np.flatnonzero((kind == _PICK) & ctx.can_pick)
+    if len(pick) and ctx.n_waiting:
+        w = np.minimum(np.searchsorted(ctx.wait_id, pid[pick]), ctx.n_waiting - 1)
+        ok = (ctx.wait_id[w] == pid[pick]) & np.isfinite(ctx.d_vw[pick, w])
+        row[pick[ok]] = w[ok]
+    drop = np.flatnonzero(kind == _DROP)
+    if len(drop):
+        o = np.array([ctx.onb_row.get(i, -1) for i in pid[drop].tolist()], dtype=np.int64)
+        ok = o >= 0
+        ok[ok] = (ctx.onb_veh[o[ok]] == drop[ok]) & np.isfinite(ctx.d_vo[o[ok]])
+        row[drop[ok]] = o[ok]
+    k = np.flatnonzero(row >= 0)
+    return codes.encode(k, kind[k], row[k])
 
 
 def _best_own_drops(ctx: Context, vehicles: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -423,6 +421,8 @@ class _Walker:
         self.c_y = (1.0 - ctx.mu) / ctx.y_max
         self.phi = ctx.phi.tolist()
         self.rho = ctx.rho.tolist()
+        self.speed, self.cap, self.load = ctx.speed.tolist(), ctx.cap.tolist(), ctx.load.tolist()
+        self.onb_start, self.ride, self.d_vo = ctx.onb_start.tolist(), ctx.ride_cost.tolist(), ctx.d_vo.tolist()
         self._nb: dict[int, tuple[list[list[int]], list[list[float]]]] = {}
         self._d: dict[tuple[Target, Target], float] = {}
 
@@ -451,7 +451,7 @@ class _Walker:
         """``_vbar_sim`` of :mod:`solvers.rhc_build`."""
         ctx = self.ctx
         kind, row = h
-        cap = int(ctx.cap[k])
+        cap = self.cap[k]
         if kind == _PICK:
             age = (1.0 - self.mu) * (t - self.phi[row]) / ctx.w_max
             n = cap - load - 1
@@ -481,27 +481,31 @@ class _Walker:
               ) -> tuple[float, list[tuple[Target, float, int, float, float]]]:
         """``(F_{j,g}, steps)`` as :func:`~solvers.rhc_build.future_route`; a step is (target, τ, load, reward, λ)."""
         ctx = self.ctx
-        v = float(ctx.speed[k])
-        tau = ctx.t + ctx.dist_from_vehicle(k, g) / v
+        v = self.speed[k]
         kind, row = g
-        cap = int(ctx.cap[k])
-        load = int(ctx.load[k]) + (1 if kind == _PICK else -1)
-        ob = [o for o in ctx.onboard_rows(k) if not (kind == _DROP and o == row)]
+        tau = ctx.t + (self.d_vo[row] if kind == _DROP else float(ctx.d_vw[k, row])) / v
+        cap = self.cap[k]
+        load = self.load[k] + (1 if kind == _PICK else -1)
+        start = self.onb_start[k]
+        ob = [o for o in range(start, start + self.load[k]) if not (kind == _DROP and o == row)]
         removed = {row} if kind == _PICK else set()
         rem = [h for h in future if h != g]
         pos = g
         total = 0.0
         steps: list[tuple[Target, float, int, float, float]] = []
         length, t0 = ctx.lam_length, ctx.t
-        ride = float(ctx.ride_cost[k])
+        ride = self.ride[k]
         while True:
             eligible = [h for h in rem if h[0] == _DROP or load < cap]
             if not eligible:
                 break
-            vals = [self.vbar(k, h, self.dist(pos, h), tau, load, ob, removed) for h in eligible]
-            best = max(vals)
-            tol = EPS_REL * max(1.0, abs(best))
-            theta = min(h for h, val in zip(eligible, vals, strict=True) if val >= best - tol)  # (kind, row) order
+            if len(eligible) == 1:  # the argmax of one candidate is that candidate, whatever its V̄
+                theta = eligible[0]
+            else:
+                vals = [self.vbar(k, h, self.dist(pos, h), tau, load, ob, removed) for h in eligible]
+                best = max(vals)
+                tol = EPS_REL * max(1.0, abs(best))
+                theta = min(h for h, val in zip(eligible, vals, strict=True) if val >= best - tol)  # (kind, row)
             tau = tau + self.dist(pos, theta) / v
             lam = 1.0 if math.isinf(length) else math.exp(-(tau - t0) / length)
             t_kind, t_row = theta
