@@ -377,12 +377,11 @@ def build_fast(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
     in_fut = ~is_pick | (owner[wr] == pv) if ctx.n_waiting else ~is_pick
     walk = np.flatnonzero(n_fut[pv] - in_fut > 0)
     F = np.zeros(n)
-    steps_of: dict[int, list[tuple[Target, float, int, float, float]]] = {}
+    steps_of: dict[int, list[_Step]] = {}
     if len(walk):
-        futures = _future_lists(ctx, owner, np.unique(pv[walk]))
-        walker = _Walker(ctx)
-        for c, k, g, rw in zip(walk.tolist(), pv[walk].tolist(), pk[walk].tolist(), pr[walk].tolist(), strict=True):
-            F[c], steps_of[c] = walker.route(k, (g, rw), futures[k])
+        F[walk], steps = walk_routes(ctx, pv[walk], pk[walk], pr[walk], tau[walk],
+                                     _future_lists(ctx, owner, np.unique(pv[walk])))
+        steps_of = dict(zip(walk.tolist(), steps, strict=True))
     if params.exclusive_future and ctx.n_waiting:
         charge = _held_charges(ctx, owner)
         taken = is_pick & (owner[wr] >= 0) & (owner[wr] != pv)
@@ -405,123 +404,144 @@ def build_fast(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
     return sp, BuildInfo(ctx.t, H, ctx, act, fut, ranks, routes, taus)  # type: ignore[arg-type]
 
 
-class _Walker:
-    """:func:`~solvers.rhc_build.future_route` with the epoch's tables read once as Python floats.
-
-    The same operations on the same values in the same order, so the same ``F`` bit for bit; what
-    changes is where the operands come from: per-target lists of neighbours with their distance
-    terms ``μ·max(0, D − d)/D`` (computed once per target and epoch instead of once per visit),
-    and memoized distances between targets. Steps are returned as plain tuples.
-    """
-
-    def __init__(self, ctx: Context) -> None:
-        self.ctx = ctx
-        self.mu, self.D = ctx.mu, ctx.D
-        self.c_w = (1.0 - ctx.mu) / ctx.w_max
-        self.c_y = (1.0 - ctx.mu) / ctx.y_max
-        self.phi = ctx.phi.tolist()
-        self.rho = ctx.rho.tolist()
-        self.speed, self.cap, self.load = ctx.speed.tolist(), ctx.cap.tolist(), ctx.load.tolist()
-        self.onb_start, self.ride, self.d_vo = ctx.onb_start.tolist(), ctx.ride_cost.tolist(), ctx.d_vo.tolist()
-        self._nb: dict[int, tuple[list[list[int]], list[list[float]]]] = {}
-        self._d: dict[tuple[Target, Target], float] = {}
-
-    def _prox(self, d: float) -> float:
-        return self.mu * max(0.0, self.D - d) / self.D
-
-    def neighbours(self, h: Target) -> tuple[list[int], list[float]]:
-        """The look-ahead candidates of ``h`` (nearest waiting rows) and their distance terms."""
-        kind, row = h
-        got = self._nb.get(kind)
-        if got is None:  # all rows of the kind at once (the same IEEE operations as _prox, elementwise)
-            ctx = self.ctx
-            nb, drows = (ctx.nb_w, ctx.d_ww) if kind == _PICK else (ctx.nb_o, ctx.d_ow)
-            got = (nb.tolist(), ctx.prox(np.take_along_axis(drows, nb, axis=1)).tolist())
-            self._nb[kind] = got
-        return got[0][row], got[1][row]
-
-    def dist(self, a: Target, b: Target) -> float:
-        key = (a, b)
-        d = self._d.get(key)
-        if d is None:
-            d = self._d[key] = self.ctx.dist_between(a, b)
-        return d
-
-    def vbar(self, k: int, h: Target, d_to: float, t: float, load: int, ob: list[int], removed: set[int]) -> float:
-        """``_vbar_sim`` of :mod:`solvers.rhc_build`."""
-        ctx = self.ctx
-        kind, row = h
-        cap = self.cap[k]
-        if kind == _PICK:
-            age = (1.0 - self.mu) * (t - self.phi[row]) / ctx.w_max
-            n = cap - load - 1
+def _target_dist(ctx: Context, ka: np.ndarray, ra: np.ndarray, kb: np.ndarray, rb: np.ndarray) -> np.ndarray:
+    """``d(c_a, c_b)`` elementwise for targets given as (kind, row) arrays; drop-drop within one vehicle."""
+    out = np.empty(len(ka))
+    for a_kind, b_kind in ((_PICK, _PICK), (_PICK, _DROP), (_DROP, _PICK), (_DROP, _DROP)):
+        m = (ka == a_kind) & (kb == b_kind)
+        if not m.any():
+            continue
+        x, y = ra[m], rb[m]
+        if a_kind == _PICK:
+            out[m] = ctx.d_ww[x, y] if b_kind == _PICK else ctx.d_wo[x, y]
         else:
-            age = (1.0 - self.mu) * (t - self.rho[row]) / ctx.y_max
-            n = cap - load + 1
-        best = 0.0
-        taken = 0
-        if n > 0:
-            c_w, phi = self.c_w, self.phi
-            nb, prox = self.neighbours(h)
-            for m, pm in zip(nb, prox, strict=True):
-                if taken >= n:
-                    break
-                if m in removed:
-                    continue
-                taken += 1
-                best = max(best, c_w * (t - phi[m]) + pm)
-        c_y, rho = self.c_y, self.rho
-        for o in ob:
-            if kind == _DROP and o == row:
-                continue
-            best = max(best, c_y * (t - rho[o]) + self._prox(self.dist(h, (_DROP, o))))
-        return age + self._prox(d_to) + best
+            out[m] = ctx.d_ow[x, y] if b_kind == _PICK else ctx.d_oo[x, y - ctx.onb_start[ctx.onb_veh[x]]]
+    return out
 
-    def route(self, k: int, g: Target, future: tuple[Target, ...]
-              ) -> tuple[float, list[tuple[Target, float, int, float, float]]]:
-        """``(F_{j,g}, steps)`` as :func:`~solvers.rhc_build.future_route`; a step is (target, τ, load, reward, λ)."""
-        ctx = self.ctx
-        v = self.speed[k]
-        kind, row = g
-        tau = ctx.t + (self.d_vo[row] if kind == _DROP else float(ctx.d_vw[k, row])) / v
-        cap = self.cap[k]
-        load = self.load[k] + (1 if kind == _PICK else -1)
-        start = self.onb_start[k]
-        ob = [o for o in range(start, start + self.load[k]) if not (kind == _DROP and o == row)]
-        removed = {row} if kind == _PICK else set()
-        rem = [h for h in future if h != g]
-        pos = g
-        total = 0.0
-        steps: list[tuple[Target, float, int, float, float]] = []
-        length, t0 = ctx.lam_length, ctx.t
-        ride = self.ride[k]
-        while True:
-            eligible = [h for h in rem if h[0] == _DROP or load < cap]
-            if not eligible:
-                break
-            if len(eligible) == 1:  # the argmax of one candidate is that candidate, whatever its V̄
-                theta = eligible[0]
-            else:
-                vals = [self.vbar(k, h, self.dist(pos, h), tau, load, ob, removed) for h in eligible]
-                best = max(vals)
-                tol = EPS_REL * max(1.0, abs(best))
-                theta = min(h for h, val in zip(eligible, vals, strict=True) if val >= best - tol)  # (kind, row)
-            tau = tau + self.dist(pos, theta) / v
-            lam = 1.0 if math.isinf(length) else math.exp(-(tau - t0) / length)
-            t_kind, t_row = theta
-            if t_kind == _PICK:
-                rew = ctx.mu_w * (ctx.T - (tau - self.phi[t_row])) - ride
-                load += 1
-                removed.add(t_row)
-            else:
-                rew = ctx.mu_y * (ctx.T - (tau - self.rho[t_row]))
-                load -= 1
-                ob.remove(t_row)
-            total += lam * rew
-            pos = theta
-            rem.remove(theta)
-            steps.append((theta, tau, load, rew, lam))
-        return total, steps
+
+_Step = tuple[Target, float, int, float, float]  # a route step: target, τ, load after it, reward, λ
+
+
+def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.ndarray, tau0: np.ndarray,
+                futures: dict[int, tuple[Target, ...]]) -> tuple[np.ndarray, list[list[_Step]]]:
+    """:func:`~solvers.rhc_build.future_route` of many pairs at once, one route step for all per round.
+
+    Each round scores, for every pair still under way with two or more eligible targets, every
+    eligible target's ``V̄`` in the simulated state (the same operations in the same order as the
+    scalar ``_vbar_sim``, elementwise), takes the argmax (ties within the tolerance: the lowest
+    canonical key), and moves. ``tau0`` is each pair's ``τ̂``. Returns ``F`` and the steps per pair.
+    """
+    n = len(vehicle)
+    m_code = max(ctx.n_waiting, len(ctx.onb_id), 1)
+    tmax = max(len(futures[k]) for k in vehicle.tolist())
+    tk = np.full((n, tmax), -1, dtype=np.int64)
+    tr = np.zeros((n, tmax), dtype=np.int64)
+    for c, (k, g, r) in enumerate(zip(vehicle.tolist(), kind.tolist(), row.tolist(), strict=True)):
+        rest = [h for h in futures[k] if h != (g, r)]
+        if rest:
+            tk[c, : len(rest)], tr[c, : len(rest)] = zip(*rest, strict=True)
+    alive = tk >= 0
+    cap = ctx.cap[vehicle]
+    load = ctx.load[vehicle] + np.where(kind == _PICK, 1, -1)
+    cmax = ctx.d_oo.shape[1]
+    slot_row = ctx.onb_start[vehicle][:, None] + np.arange(cmax)[None, :]
+    ob = np.arange(cmax)[None, :] < ctx.load[vehicle][:, None]  # the onboard slots still on board
+    ob &= ~((kind == _DROP)[:, None] & (slot_row == row[:, None]))
+    slot_row = np.where(ob, slot_row, 0)
+    removed = np.full((n, 1 + cap.max(initial=0)), -1, dtype=np.int64)
+    removed[:, 0] = np.where(kind == _PICK, row, -1)
+    n_removed = np.where(kind == _PICK, 1, 0)
+    pos_k, pos_r = kind.copy(), row.copy()
+    tau = tau0.copy()
+    total = np.zeros(n)
+    speed = ctx.speed[vehicle]
+    ride = ctx.ride_cost[vehicle]
+    steps: list[list[_Step]] = [[] for _ in range(n)]
+    mu = ctx.mu
+    c_w, c_y = (1.0 - mu) / ctx.w_max, (1.0 - mu) / ctx.y_max
+    while True:
+        elig = alive & ((tk == _DROP) | (load < cap)[:, None])
+        count = elig.sum(axis=1)
+        go = np.flatnonzero(count > 0)
+        if len(go) == 0:
+            break
+        theta_j = np.argmax(elig[go], axis=1)  # the only eligible target where there is one
+        multi = go[count[go] > 1]
+        if len(multi):
+            ec, ej = np.nonzero(elig[multi])
+            ec = multi[ec]
+            hk, hr = tk[ec, ej], tr[ec, ej]
+            t_e = tau[ec]
+            is_p = hk == _PICK
+            wr = np.where(is_p, hr, 0)
+            orr = np.where(is_p, 0, hr)
+            age = np.empty(len(ec))
+            if is_p.any():
+                age[is_p] = (1.0 - mu) * (t_e[is_p] - ctx.phi[wr[is_p]]) / ctx.w_max
+            if (~is_p).any():
+                age[~is_p] = (1.0 - mu) * (t_e[~is_p] - ctx.rho[orr[~is_p]]) / ctx.y_max
+            d_to = _target_dist(ctx, pos_k[ec], pos_r[ec], hk, hr)
+            best = np.zeros(len(ec))
+            # Look-ahead pickups: the first n of h's neighbours not yet picked in the simulated route.
+            n_take = np.where(is_p, cap[ec] - load[ec] - 1, cap[ec] - load[ec] + 1)
+            kw, ko = ctx.nb_w.shape[1], ctx.nb_o.shape[1]
+            kk = max(kw, ko)
+            if kk and ctx.n_waiting:
+                nb = np.full((len(ec), kk), -1, dtype=np.int64)
+                px = np.zeros((len(ec), kk))
+                if kw and is_p.any():
+                    nb[is_p, :kw] = ctx.nb_w[wr[is_p]]
+                    px[is_p, :kw] = ctx.prox(np.take_along_axis(ctx.d_ww[wr[is_p]], nb[is_p, :kw], axis=1))
+                if ko and (~is_p).any():
+                    nb[~is_p, :ko] = ctx.nb_o[orr[~is_p]]
+                    px[~is_p, :ko] = ctx.prox(np.take_along_axis(ctx.d_ow[orr[~is_p]], nb[~is_p, :ko], axis=1))
+                cand = nb >= 0
+                cand &= ~(nb[:, :, None] == removed[ec][:, None, :]).any(axis=2)
+                use = cand & (np.cumsum(cand, axis=1) <= n_take[:, None])
+                v = c_w * (t_e[:, None] - ctx.phi[np.maximum(nb, 0)]) + px
+                best = np.maximum(best, np.where(use, v, -np.inf).max(axis=1))
+            if cmax:
+                srow = slot_row[ec]
+                sok = ob[ec] & ~((~is_p)[:, None] & (srow == hr[:, None]))
+                d_o = np.empty(srow.shape)
+                if is_p.any():
+                    d_o[is_p] = ctx.d_wo[wr[is_p][:, None], srow[is_p]]
+                if (~is_p).any():
+                    d_o[~is_p] = ctx.d_oo[orr[~is_p]]
+                v = c_y * (t_e[:, None] - ctx.rho[srow]) + ctx.prox(d_o)
+                best = np.maximum(best, np.where(sok, v, -np.inf).max(axis=1))
+            val = age + ctx.prox(d_to) + best
+            first = np.flatnonzero(np.r_[True, ec[1:] != ec[:-1]])
+            top = np.maximum.reduceat(val, first)
+            tol = EPS_REL * np.maximum(1.0, np.abs(top))
+            lens = np.diff(np.r_[first, len(ec)])
+            ok = val >= np.repeat(top - tol, lens)
+            code = np.where(ok, hk * m_code + hr, np.iinfo(np.int64).max)
+            best_code = np.minimum.reduceat(code, first)
+            pick_e = np.flatnonzero(code == np.repeat(best_code, lens))  # one entry per pair: codes are unique
+            theta_j[np.searchsorted(go, ec[pick_e])] = ej[pick_e]
+        th_k, th_r = tk[go, theta_j], tr[go, theta_j]
+        tau[go] = tau[go] + _target_dist(ctx, pos_k[go], pos_r[go], th_k, th_r) / speed[go]
+        lam = _discounts(tau[go] - ctx.t, ctx.lam_length)
+        p = th_k == _PICK
+        rew = np.empty(len(go))
+        if p.any():
+            rew[p] = ctx.mu_w * (ctx.T - (tau[go][p] - ctx.phi[th_r[p]])) - ride[go][p]
+        if (~p).any():
+            rew[~p] = ctx.mu_y * (ctx.T - (tau[go][~p] - ctx.rho[th_r[~p]]))
+        total[go] = total[go] + lam * rew
+        pos_k[go], pos_r[go] = th_k, th_r
+        alive[go, theta_j] = False
+        load[go] = load[go] + np.where(p, 1, -1)
+        gp = go[p]
+        removed[gp, n_removed[gp]] = th_r[p]
+        n_removed[gp] += 1
+        gd = go[~p]
+        ob[gd] &= slot_row[gd] != th_r[~p][:, None]
+        for c, hk_, hr_, t_, ld, rw, lm in zip(go.tolist(), th_k.tolist(), th_r.tolist(), tau[go].tolist(),
+                                               load[go].tolist(), rew.tolist(), lam.tolist(), strict=True):
+            steps[c].append(((hk_, hr_), t_, ld, rw, lm))
+    return total, steps
 
 
 def _future_lists(ctx: Context, owner: np.ndarray, vehicles: np.ndarray) -> dict[int, tuple[Target, ...]]:
@@ -556,7 +576,7 @@ def _stops(pk: np.ndarray, pid: np.ndarray) -> list[Stop]:
 
 
 def _routes(ctx: Context, pv: np.ndarray, pk: np.ndarray, pid: np.ndarray,
-            steps_of: dict[int, list[tuple[Target, float, int, float, float]]],
+            steps_of: dict[int, list[_Step]],
             ) -> dict[tuple[int, Stop], tuple[RouteStep, ...]]:
     vid = ctx.veh_id[pv].tolist()
     return {(j, s): tuple(RouteStep(ctx.stop(h), tau, load, rew, lam) for h, tau, load, rew, lam in steps_of.get(c, ()))
