@@ -102,7 +102,7 @@ def _sub_ends(e: _Ends, idx: np.ndarray) -> _Ends:
 
 def _dmat(net: RoadNetwork, a: _Ends, b: _Ends) -> np.ndarray:
     """``d(x, y)`` for every ``x`` of ``a`` and ``y`` of ``b`` (spec §0: no U-turns mid-edge)."""
-    out = a.pre[:, None] + net.dist[np.ix_(a.exit_node, b.entry_node)] + b.post[None, :]
+    out = a.pre[:, None] + net.dist[a.exit_node[:, None], b.entry_node[None, :]] + b.post[None, :]
     same = (a.edge[:, None] >= 0) & (a.edge[:, None] == b.edge[None, :])
     if same.any():
         gap = b.offset[None, :] - a.offset[:, None]

@@ -191,7 +191,7 @@ def _frontiers(ctx: Context, ks: np.ndarray, radius: np.ndarray, tol: np.ndarray
     first = np.ones(len(v), dtype=bool)
     first[1:] = (v[1:] != v[:-1]) | (node[1:] != node[:-1]) | (edge[1:] != edge[:-1]) | (off[1:] != off[:-1])
     v, node, edge, off = v[first], node[first], edge[first], off[first]
-    none = np.setdiff1d(np.arange(len(ks)), v)  # an empty frontier: the position itself
+    none = np.flatnonzero(np.bincount(v, minlength=len(ks)) == 0)  # an empty frontier: the position itself
     if len(none):
         v = np.concatenate([v, none])
         node = np.concatenate([node, np.where(x_edge[none] >= 0, -1, ev.exit_node[ks][none])])

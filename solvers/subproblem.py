@@ -103,7 +103,7 @@ class Subproblem:
         if n:
             if pv.min() < 0 or pv.max() >= len(veh):
                 raise InputError("subproblem: a pair names a vehicle index that does not exist")
-            if not np.all(np.isin(pk, (0, 1))):
+            if not np.all((pk == 0) | (pk == 1)):
                 raise InputError("subproblem: pair kinds must be 0 (drop) or 1 (pick)")
             order = np.lexsort((pp, pk, pv))
             if np.any(order != np.arange(n)):
