@@ -6,7 +6,19 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from rsopt.model import Decision, Event, Fleet, Plan, Requests, RunSetup, StateView, Stop, StopKind
+from rsopt.model import (
+    Decision,
+    Event,
+    Fleet,
+    PassengerView,
+    Plan,
+    Requests,
+    RunSetup,
+    StateView,
+    Stop,
+    StopKind,
+    VehicleView,
+)
 from rsopt.network import Point, RoadNetwork, build_network, node_point
 
 
@@ -26,6 +38,49 @@ def random_point(net: RoadNetwork, rng: np.random.Generator) -> Point:
         return node_point(int(rng.integers(net.n_nodes)))
     e = int(rng.integers(net.n_edges))
     return net.edge_point(e, float(rng.uniform(0.05, 0.95)) * float(net.edge_length[e]))
+
+
+def quarter_point(net: RoadNetwork, rng: np.random.Generator) -> Point:
+    """A junction, or a point a quarter, half or three quarters along an edge: exact ties are common."""
+    if rng.random() < 0.4:
+        return node_point(int(rng.integers(net.n_nodes)))
+    e = int(rng.integers(net.n_edges))
+    return net.edge_point(e, float(rng.choice([0.25, 0.5, 0.75])) * float(net.edge_length[e]))
+
+
+def rhc_state(rng: np.random.Generator, net: RoadNetwork, n_veh: int, n_wait: int, *, t: float = 30.0,
+              plans: bool = False) -> StateView:
+    """A random state for the RHC builder: loads, passengers on board and waiting, at integer times.
+
+    With ``plans``, a vehicle may have a current target (a drop on board or a waiting pick) and a
+    leave request; without, every vehicle is IDLE and in service.
+    """
+    vehicles: dict[int, VehicleView] = {}
+    onboard: dict[int, PassengerView] = {}
+    pid = 0
+    for j in range(n_veh):
+        cap = int(rng.integers(1, 5))
+        load = int(rng.integers(0, cap + 1))
+        ids = tuple(range(pid, pid + load))
+        for i in ids:
+            rho = t - float(rng.integers(0, 20))
+            onboard[i] = PassengerView(i, rho - float(rng.integers(0, 10)), quarter_point(net, rng),
+                                       quarter_point(net, rng), j, rho)
+        pid += load
+        speed = float(rng.choice([0.5, 1.0, 2.0]))
+        vehicles[j] = VehicleView(j, quarter_point(net, rng), load, cap, speed, ids, ())
+    waiting = {i: PassengerView(i, t - float(rng.integers(0, 20)), quarter_point(net, rng), None)
+               for i in range(pid, pid + n_wait)}
+    if plans:
+        for j, v in vehicles.items():
+            u = rng.random()
+            plan: Plan = ()
+            if u < 0.35 and v.onboard:
+                plan = (Stop.drop(int(rng.choice(v.onboard))),)
+            elif u < 0.7 and waiting:
+                plan = (Stop.pick(int(rng.choice(list(waiting)))),)
+            vehicles[j] = v._replace(plan=plan, leaving=bool(rng.random() < 0.1))
+    return StateView(t, net, vehicles, waiting, dict(sorted(onboard.items())))
 
 
 def random_requests(net: RoadNetwork, rng: np.random.Generator, n: int, horizon: float) -> Requests:

@@ -7,11 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from helpers import quarter_point, rhc_state
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rsopt.model import Fleet, Objective, PassengerView, Requests, StateView, Stop, StopKind, VehicleView
-from rsopt.network import Point, RoadNetwork, grid_network, node_point
+from rsopt.model import Fleet, Objective, Requests, StateView, Stop, StopKind
+from rsopt.network import Point, RoadNetwork, grid_network
 from rsopt.simulator import StopRule, simulate
 from solvers.rhc import RHCPolicy
 from solvers.rhc_build import build_subproblem, responsibility
@@ -22,35 +23,10 @@ T_HORIZON = 100.0
 
 
 # ---------------------------------------------------------------------------------------- random states
-def _point(net: RoadNetwork, rng: np.random.Generator) -> Point:
-    # Offsets on a quarter grid and integer times make exact ties common, so tie rules get exercised.
-    if rng.random() < 0.4:
-        return node_point(int(rng.integers(net.n_nodes)))
-    e = int(rng.integers(net.n_edges))
-    return net.edge_point(e, float(rng.choice([0.25, 0.5, 0.75])) * float(net.edge_length[e]))
-
-
 def random_state(seed: int, side: tuple[int, int], n_veh: int, n_wait: int) -> StateView:
     rng = np.random.default_rng(seed)
     net = grid_network(side[0], side[1], float(rng.choice([1.0, 2.0])))
-    t = 30.0
-    vehicles: dict[int, VehicleView] = {}
-    onboard: dict[int, PassengerView] = {}
-    pid = 0
-    for j in range(n_veh):
-        cap = int(rng.integers(1, 5))
-        load = int(rng.integers(0, cap + 1))
-        ids = tuple(range(pid, pid + load))
-        for i in ids:
-            rho = t - float(rng.integers(0, 20))
-            onboard[i] = PassengerView(i, rho - float(rng.integers(0, 10)), _point(net, rng), _point(net, rng), j, rho)
-        pid += load
-        speed = float(rng.choice([0.5, 1.0, 2.0]))
-        vehicles[j] = VehicleView(j, _point(net, rng), load, cap, speed, ids, ())
-    waiting = {}
-    for i in range(pid, pid + n_wait):
-        waiting[i] = PassengerView(i, t - float(rng.integers(0, 20)), _point(net, rng), None)
-    return StateView(t, net, vehicles, waiting, dict(sorted(onboard.items())))
+    return rhc_state(rng, net, n_veh, n_wait)
 
 
 # ---------------------------------------------------------------------------------------- spec §2, literally
@@ -278,7 +254,7 @@ def _poisson_requests(net: RoadNetwork, seed: int, n: int, rate_per_s: float) ->
     t = np.cumsum(rng.exponential(1.0 / rate_per_s, n))
     o, r = [], []
     while len(o) < n:
-        a, b = _point(net, rng), _point(net, rng)
+        a, b = quarter_point(net, rng), quarter_point(net, rng)
         if net.distance(a, b) >= 300.0:
             o.append(a)
             r.append(b)
@@ -292,7 +268,7 @@ def test_end_to_end_on_the_11x11_grid_keeps_every_invariant(solver: str) -> None
     net = grid_network()
     req = _poisson_requests(net, 7, 30, 1 / 30)
     rng = np.random.default_rng(8)
-    fleet = Fleet([4], [10.0], tuple(_point(net, rng) for _ in range(4)))
+    fleet = Fleet([4], [10.0], tuple(quarter_point(net, rng) for _ in range(4)))
     runs = []
     for _ in range(2):
         pol = RHCPolicy(RHCParams(lexmin=True), solver=solver)

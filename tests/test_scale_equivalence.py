@@ -7,14 +7,15 @@ import math
 
 import numpy as np
 import pytest
+from helpers import rhc_state
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import instances
 from rsopt.methods import make_policy
 from rsopt.metrics import passenger_table
-from rsopt.model import Objective, PassengerView, StateView, Stop, VehicleView
-from rsopt.network import Point, RoadNetwork, build_network, grid_network, node_point
+from rsopt.model import Objective, StateView
+from rsopt.network import RoadNetwork, build_network, grid_network
 from rsopt.simulator import RunResult, StopRule, simulate
 from solvers.rhc_build import build_subproblem
 from solvers.rhc_params import CHOSEN, PAPER
@@ -79,44 +80,10 @@ def _grid_with_spur(rows: int, cols: int, spacing: float, *, spur: bool) -> Road
 
 
 def _random_state(seed: int, side: int, n_veh: int, n_wait: int) -> StateView:
-    """A state with plans, leaving vehicles, dead ends and exact ties (quarter offsets, integer times)."""
+    """A state with plans, leaving vehicles, maybe a dead end, and exact ties (quarter offsets, integer times)."""
     rng = np.random.default_rng(seed)
     net = _grid_with_spur(side, side + 1, float(rng.choice([1.0, 2.0])), spur=bool(rng.random() < 0.5))
-
-    def point() -> Point:
-        if rng.random() < 0.4:
-            return node_point(int(rng.integers(net.n_nodes)))
-        e = int(rng.integers(net.n_edges))
-        return net.edge_point(e, float(rng.choice([0.25, 0.5, 0.75])) * float(net.edge_length[e]))
-
-    t = 30.0
-    waiting = {}
-    pid = 0
-    onboard: dict[int, PassengerView] = {}
-    vehicles: dict[int, VehicleView] = {}
-    loads = []
-    for j in range(n_veh):
-        cap = int(rng.integers(1, 5))
-        load = int(rng.integers(0, cap + 1))
-        ids = tuple(range(pid, pid + load))
-        for i in ids:
-            rho = t - float(rng.integers(0, 20))
-            onboard[i] = PassengerView(i, rho - float(rng.integers(0, 10)), point(), point(), j, rho)
-        pid += load
-        loads.append((j, cap, ids))
-    wait_ids = list(range(pid, pid + n_wait))
-    for i in wait_ids:
-        waiting[i] = PassengerView(i, t - float(rng.integers(0, 20)), point(), None)
-    for j, cap, ids in loads:
-        u = rng.random()
-        plan: tuple[Stop, ...] = ()
-        if u < 0.35 and ids:
-            plan = (Stop.drop(int(rng.choice(ids))),)
-        elif u < 0.7 and wait_ids:
-            plan = (Stop.pick(int(rng.choice(wait_ids))),)
-        speed = float(rng.choice([0.5, 1.0, 2.0]))
-        vehicles[j] = VehicleView(j, point(), len(ids), cap, speed, ids, plan, bool(rng.random() < 0.1))
-    return StateView(t, net, vehicles, waiting, dict(sorted(onboard.items())))
+    return rhc_state(rng, net, n_veh, n_wait, plans=True)
 
 
 PRESETS = {"paper": PAPER, "chosen": CHOSEN,
