@@ -244,7 +244,8 @@ def active_pairs(ctx: Context, H: float, *, sticky: bool, own_drop: bool) -> Act
                                                                 rows[got])]))
     vehicle, kind, row = codes.decode(code)
     rv, rk, rr = codes.decode(raw_code)
-    return ActivePairs(ctx, vehicle, kind, row, (need, rv, rk, rr), pts)  # type: ignore[arg-type]
+    scored = need if math.isfinite(H) else empty  # the reference lists raw sets only where it scored
+    return ActivePairs(ctx, vehicle, kind, row, (scored, rv, rk, rr), pts)  # type: ignore[arg-type]
 
 
 def _sticky_codes(ctx: Context, codes: _Codes) -> np.ndarray:
@@ -459,88 +460,89 @@ def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.nda
     steps: list[list[_Step]] = [[] for _ in range(n)]
     mu = ctx.mu
     c_w, c_y = (1.0 - mu) / ctx.w_max, (1.0 - mu) / ctx.y_max
-    while True:
-        elig = alive & ((tk == _DROP) | (load < cap)[:, None])
-        count = elig.sum(axis=1)
-        go = np.flatnonzero(count > 0)
-        if len(go) == 0:
-            break
-        theta_j = np.argmax(elig[go], axis=1)  # the only eligible target where there is one
-        multi = go[count[go] > 1]
-        if len(multi):
-            ec, ej = np.nonzero(elig[multi])
-            ec = multi[ec]
-            hk, hr = tk[ec, ej], tr[ec, ej]
-            t_e = tau[ec]
-            is_p = hk == _PICK
-            wr = np.where(is_p, hr, 0)
-            orr = np.where(is_p, 0, hr)
-            age = np.empty(len(ec))
-            if is_p.any():
-                age[is_p] = (1.0 - mu) * (t_e[is_p] - ctx.phi[wr[is_p]]) / ctx.w_max
-            if (~is_p).any():
-                age[~is_p] = (1.0 - mu) * (t_e[~is_p] - ctx.rho[orr[~is_p]]) / ctx.y_max
-            d_to = _target_dist(ctx, pos_k[ec], pos_r[ec], hk, hr)
-            best = np.zeros(len(ec))
-            # Look-ahead pickups: the first n of h's neighbours not yet picked in the simulated route.
-            n_take = np.where(is_p, cap[ec] - load[ec] - 1, cap[ec] - load[ec] + 1)
-            kw, ko = ctx.nb_w.shape[1], ctx.nb_o.shape[1]
-            kk = max(kw, ko)
-            if kk and ctx.n_waiting:
-                nb = np.full((len(ec), kk), -1, dtype=np.int64)
-                px = np.zeros((len(ec), kk))
-                if kw and is_p.any():
-                    nb[is_p, :kw] = ctx.nb_w[wr[is_p]]
-                    px[is_p, :kw] = ctx.prox(np.take_along_axis(ctx.d_ww[wr[is_p]], nb[is_p, :kw], axis=1))
-                if ko and (~is_p).any():
-                    nb[~is_p, :ko] = ctx.nb_o[orr[~is_p]]
-                    px[~is_p, :ko] = ctx.prox(np.take_along_axis(ctx.d_ow[orr[~is_p]], nb[~is_p, :ko], axis=1))
-                cand = nb >= 0
-                cand &= ~(nb[:, :, None] == removed[ec][:, None, :]).any(axis=2)
-                use = cand & (np.cumsum(cand, axis=1) <= n_take[:, None])
-                v = c_w * (t_e[:, None] - ctx.phi[np.maximum(nb, 0)]) + px
-                best = np.maximum(best, np.where(use, v, -np.inf).max(axis=1))
-            if cmax:
-                srow = slot_row[ec]
-                sok = ob[ec] & ~((~is_p)[:, None] & (srow == hr[:, None]))
-                d_o = np.empty(srow.shape)
+    with np.errstate(invalid="ignore"):  # a route into a dead end has τ = inf: as in the scalar walk, no warning
+        while True:
+            elig = alive & ((tk == _DROP) | (load < cap)[:, None])
+            count = elig.sum(axis=1)
+            go = np.flatnonzero(count > 0)
+            if len(go) == 0:
+                break
+            theta_j = np.argmax(elig[go], axis=1)  # the only eligible target where there is one
+            multi = go[count[go] > 1]
+            if len(multi):
+                ec, ej = np.nonzero(elig[multi])
+                ec = multi[ec]
+                hk, hr = tk[ec, ej], tr[ec, ej]
+                t_e = tau[ec]
+                is_p = hk == _PICK
+                wr = np.where(is_p, hr, 0)
+                orr = np.where(is_p, 0, hr)
+                age = np.empty(len(ec))
                 if is_p.any():
-                    d_o[is_p] = ctx.d_wo[wr[is_p][:, None], srow[is_p]]
+                    age[is_p] = (1.0 - mu) * (t_e[is_p] - ctx.phi[wr[is_p]]) / ctx.w_max
                 if (~is_p).any():
-                    d_o[~is_p] = ctx.d_oo[orr[~is_p]]
-                v = c_y * (t_e[:, None] - ctx.rho[srow]) + ctx.prox(d_o)
-                best = np.maximum(best, np.where(sok, v, -np.inf).max(axis=1))
-            val = age + ctx.prox(d_to) + best
-            first = np.flatnonzero(np.r_[True, ec[1:] != ec[:-1]])
-            top = np.maximum.reduceat(val, first)
-            tol = EPS_REL * np.maximum(1.0, np.abs(top))
-            lens = np.diff(np.r_[first, len(ec)])
-            ok = val >= np.repeat(top - tol, lens)
-            code = np.where(ok, hk * m_code + hr, np.iinfo(np.int64).max)
-            best_code = np.minimum.reduceat(code, first)
-            pick_e = np.flatnonzero(code == np.repeat(best_code, lens))  # one entry per pair: codes are unique
-            theta_j[np.searchsorted(go, ec[pick_e])] = ej[pick_e]
-        th_k, th_r = tk[go, theta_j], tr[go, theta_j]
-        tau[go] = tau[go] + _target_dist(ctx, pos_k[go], pos_r[go], th_k, th_r) / speed[go]
-        lam = _discounts(tau[go] - ctx.t, ctx.lam_length)
-        p = th_k == _PICK
-        rew = np.empty(len(go))
-        if p.any():
-            rew[p] = ctx.mu_w * (ctx.T - (tau[go][p] - ctx.phi[th_r[p]])) - ride[go][p]
-        if (~p).any():
-            rew[~p] = ctx.mu_y * (ctx.T - (tau[go][~p] - ctx.rho[th_r[~p]]))
-        total[go] = total[go] + lam * rew
-        pos_k[go], pos_r[go] = th_k, th_r
-        alive[go, theta_j] = False
-        load[go] = load[go] + np.where(p, 1, -1)
-        gp = go[p]
-        removed[gp, n_removed[gp]] = th_r[p]
-        n_removed[gp] += 1
-        gd = go[~p]
-        ob[gd] &= slot_row[gd] != th_r[~p][:, None]
-        for c, hk_, hr_, t_, ld, rw, lm in zip(go.tolist(), th_k.tolist(), th_r.tolist(), tau[go].tolist(),
-                                               load[go].tolist(), rew.tolist(), lam.tolist(), strict=True):
-            steps[c].append(((hk_, hr_), t_, ld, rw, lm))
+                    age[~is_p] = (1.0 - mu) * (t_e[~is_p] - ctx.rho[orr[~is_p]]) / ctx.y_max
+                d_to = _target_dist(ctx, pos_k[ec], pos_r[ec], hk, hr)
+                best = np.zeros(len(ec))
+                # Look-ahead pickups: the first n of h's neighbours not yet picked in the simulated route.
+                n_take = np.where(is_p, cap[ec] - load[ec] - 1, cap[ec] - load[ec] + 1)
+                kw, ko = ctx.nb_w.shape[1], ctx.nb_o.shape[1]
+                kk = max(kw, ko)
+                if kk and ctx.n_waiting:
+                    nb = np.full((len(ec), kk), -1, dtype=np.int64)
+                    px = np.zeros((len(ec), kk))
+                    if kw and is_p.any():
+                        nb[is_p, :kw] = ctx.nb_w[wr[is_p]]
+                        px[is_p, :kw] = ctx.prox(np.take_along_axis(ctx.d_ww[wr[is_p]], nb[is_p, :kw], axis=1))
+                    if ko and (~is_p).any():
+                        nb[~is_p, :ko] = ctx.nb_o[orr[~is_p]]
+                        px[~is_p, :ko] = ctx.prox(np.take_along_axis(ctx.d_ow[orr[~is_p]], nb[~is_p, :ko], axis=1))
+                    cand = nb >= 0
+                    cand &= ~(nb[:, :, None] == removed[ec][:, None, :]).any(axis=2)
+                    use = cand & (np.cumsum(cand, axis=1) <= n_take[:, None])
+                    v = c_w * (t_e[:, None] - ctx.phi[np.maximum(nb, 0)]) + px
+                    best = np.maximum(best, np.where(use, v, -np.inf).max(axis=1))
+                if cmax:
+                    srow = slot_row[ec]
+                    sok = ob[ec] & ~((~is_p)[:, None] & (srow == hr[:, None]))
+                    d_o = np.empty(srow.shape)
+                    if is_p.any():
+                        d_o[is_p] = ctx.d_wo[wr[is_p][:, None], srow[is_p]]
+                    if (~is_p).any():
+                        d_o[~is_p] = ctx.d_oo[orr[~is_p]]
+                    v = c_y * (t_e[:, None] - ctx.rho[srow]) + ctx.prox(d_o)
+                    best = np.maximum(best, np.where(sok, v, -np.inf).max(axis=1))
+                val = age + ctx.prox(d_to) + best
+                first = np.flatnonzero(np.r_[True, ec[1:] != ec[:-1]])
+                top = np.maximum.reduceat(val, first)
+                tol = EPS_REL * np.maximum(1.0, np.abs(top))
+                lens = np.diff(np.r_[first, len(ec)])
+                ok = val >= np.repeat(top - tol, lens)
+                code = np.where(ok, hk * m_code + hr, np.iinfo(np.int64).max)
+                best_code = np.minimum.reduceat(code, first)
+                pick_e = np.flatnonzero(code == np.repeat(best_code, lens))  # one entry per pair: codes are unique
+                theta_j[np.searchsorted(go, ec[pick_e])] = ej[pick_e]
+            th_k, th_r = tk[go, theta_j], tr[go, theta_j]
+            tau[go] = tau[go] + _target_dist(ctx, pos_k[go], pos_r[go], th_k, th_r) / speed[go]
+            lam = _discounts(tau[go] - ctx.t, ctx.lam_length)
+            p = th_k == _PICK
+            rew = np.empty(len(go))
+            if p.any():
+                rew[p] = ctx.mu_w * (ctx.T - (tau[go][p] - ctx.phi[th_r[p]])) - ride[go][p]
+            if (~p).any():
+                rew[~p] = ctx.mu_y * (ctx.T - (tau[go][~p] - ctx.rho[th_r[~p]]))
+            total[go] = total[go] + lam * rew
+            pos_k[go], pos_r[go] = th_k, th_r
+            alive[go, theta_j] = False
+            load[go] = load[go] + np.where(p, 1, -1)
+            gp = go[p]
+            removed[gp, n_removed[gp]] = th_r[p]
+            n_removed[gp] += 1
+            gd = go[~p]
+            ob[gd] &= slot_row[gd] != th_r[~p][:, None]
+            for c, hk_, hr_, t_, ld, rw, lm in zip(go.tolist(), th_k.tolist(), th_r.tolist(), tau[go].tolist(),
+                                                   load[go].tolist(), rew.tolist(), lam.tolist(), strict=True):
+                steps[c].append(((hk_, hr_), t_, ld, rw, lm))
     return total, steps
 
 

@@ -12,10 +12,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import instances
+from rsopt.errors import InputError
 from rsopt.methods import make_policy
 from rsopt.metrics import passenger_table
 from rsopt.model import Objective, StateView
-from rsopt.network import RoadNetwork, build_network, grid_network
+from rsopt.network import RoadNetwork, grid_network
 from rsopt.simulator import RunResult, StopRule, simulate
 from solvers.rhc_build import build_subproblem
 from solvers.rhc_params import CHOSEN, PAPER
@@ -67,16 +68,18 @@ def test_reference_flag_is_not_a_recorded_parameter() -> None:
 
 # ---------------------------------------------------------------------------------------- single builds
 def _grid_with_spur(rows: int, cols: int, spacing: float, *, spur: bool) -> RoadNetwork:
-    """A two-way grid; with ``spur``, plus a one-way street into a dead end (unreachable from it)."""
+    """A two-way grid; with ``spur``, plus a one-way street into a dead end, nothing reachable from it.
+
+    Built with the ``RoadNetwork`` constructor: ``build_network`` keeps the largest strongly connected
+    part of a network and would drop the spur.
+    """
     grid = grid_network(rows, cols, spacing)
     if not spur:
         return grid
-    node_ids = [f"n{i}" for i in range(grid.n_nodes)] + ["spur"]
-    xy = np.vstack([grid.node_xy, [[-spacing, 0.0]]])
-    edges = [(f"e{e}", int(grid.edge_from[e]), int(grid.edge_to[e]), float(grid.edge_length[e]), 10.0)
-             for e in range(grid.n_edges)]
-    edges.append(("to-spur", 0, grid.n_nodes, 1.5 * spacing, 10.0))
-    return build_network("spur", node_ids, xy, edges)
+    n = grid.n_nodes
+    return RoadNetwork("spur", (*grid.node_ids, "spur"), np.vstack([grid.node_xy, [[-spacing, 0.0]]]),
+                       (*grid.edge_ids, "to-spur"), np.append(grid.edge_from, 0), np.append(grid.edge_to, n),
+                       np.append(grid.edge_length, 1.5 * spacing), np.append(grid.edge_speed, 10.0))
 
 
 def _random_state(seed: int, side: int, n_veh: int, n_wait: int) -> StateView:
@@ -100,8 +103,15 @@ def test_fast_build_equals_reference(seed: int, side: int, n_veh: int, n_wait: i
     state = _random_state(seed, side, n_veh, n_wait)
     params = dataclasses.replace(PRESETS[preset], D_m=D, discount=discount)
     obj = Objective(omega=omega, w_max=10.0, y_max=10.0, horizon_T=100.0)
+    try:
+        sp_r, info_r = build_subproblem(state, params, obj, reference=True)
+    except (InputError, ValueError):
+        # A simulated route into the dead end has an infinite time and no finite coefficient: both
+        # builds refuse such a state (real networks are strongly connected: build_network sees to it).
+        with pytest.raises((InputError, ValueError)):
+            build_subproblem(state, params, obj)
+        return
     sp_f, info_f = build_subproblem(state, params, obj)
-    sp_r, info_r = build_subproblem(state, params, obj, reference=True)
     for field in ("vehicles", "pair_vehicle", "pair_kind", "pair_passenger", "r", "F", "tau", "idle"):
         a, b = getattr(sp_f, field), getattr(sp_r, field)
         assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), field
