@@ -33,7 +33,7 @@ from rsopt.errors import InputError
 from rsopt.model import Objective, StateView, Stop, StopKind
 from rsopt.network import Point, RoadNetwork
 from solvers.rhc_params import RHCParams
-from solvers.subproblem import Subproblem, tolerance
+from solvers.subproblem import Subproblem, tolerance, tolerances
 
 #: Meters: a target closer than this to a vehicle is "at" the vehicle (A6).
 ZERO_M = 1e-9
@@ -337,8 +337,7 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
             raise InputError(f"RHC state: onboard passenger {i} has no known destination")
     odest: list[Point] = [p.destination for p in passengers]  # type: ignore[union-attr,misc]
     rho = np.array([p.pickup_time for p in passengers], dtype=np.float64)  # type: ignore[union-attr]
-    onb = onb_ids
-    if len(onb) and not np.all(np.isfinite(rho)):
+    if len(onb_ids) and not np.all(np.isfinite(rho)):
         raise InputError("RHC state: an onboard passenger has no pickup time")
     onb_start = np.concatenate([[0], np.cumsum(load)[:-1]]).astype(np.int64) if a else np.zeros(0, np.int64)
 
@@ -346,7 +345,7 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
     ew = _ends(net, worig)
     eo = _ends(net, odest)
     d_vw = _dmat(net, ev, ew)
-    if len(onb):
+    if len(onb_ids):
         d_vo = _dpair(net, _sub_ends(ev, onb_veh), eo)
     else:
         d_vo = np.zeros(0)
@@ -354,10 +353,10 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
     d_wo = _dmat(net, ew, eo)
     d_ow = _dmat(net, eo, ew)
     cmax = int(load.max()) if a else 0
-    d_oo = np.full((len(onb), cmax), np.inf)
-    if len(onb) and cmax:
+    d_oo = np.full((len(onb_ids), cmax), np.inf)
+    if len(onb_ids) and cmax:
         counts = load[onb_veh]
-        rows = np.repeat(np.arange(len(onb)), counts)
+        rows = np.repeat(np.arange(len(onb_ids)), counts)
         local = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)  # 0..load-1 per row
         cols = onb_start[onb_veh[rows]] + local
         d_oo[rows, local] = _dpair(net, _sub_ends(eo, rows), _sub_ends(eo, cols))
@@ -372,7 +371,7 @@ def make_context(state: StateView, params: RHCParams, objective: Objective) -> C
         nb_w = order[order != np.arange(w)[:, None]].reshape(w, w - 1)[:, :k_nb]
     else:
         nb_w = np.zeros((w, 0), dtype=np.int64)
-    nb_o = np.argsort(d_ow, axis=1, kind="stable")[:, :k_nb] if w else np.zeros((len(onb), 0), np.int64)
+    nb_o = np.argsort(d_ow, axis=1, kind="stable")[:, :k_nb] if w else np.zeros((len(onb_ids), 0), np.int64)
 
     D = params.distance_scale(net)
     ride_cost = np.zeros(a)
@@ -690,11 +689,7 @@ def _score_points(
     tH = ctx.t + H
     w = ctx.n_waiting
     cmax = ctx.d_oo.shape[1]
-    bp = pick_bonus(ctx, tH)  # (A, W)
-    bd = drop_bonus(ctx, tH)  # (O,)
-    agew, ageo = ctx.age_w(tH), ctx.age_o(tH)
-    ew = _ends(ctx.net, ctx.wait_origin)
-    eo = _ends(ctx.net, ctx.onb_dest)
+    at = point_terms(ctx, tH)
     per_row = max(1, w + cmax)
     chunk: list[int] = []
     rows = 0
@@ -711,26 +706,7 @@ def _score_points(
     fb_sets: dict[int, set[Target]] = {}
     for grp in groups:
         fv = np.concatenate([np.full(len(points[k]), k) for k in grp]).astype(np.int64)
-        fpts = [p for k in grp for p in points[k]]
-        ef = _ends(ctx.net, fpts)
-        # Drop columns: the vehicle's own onboard, padded to Cmax.
-        local = np.arange(cmax)[None, :]
-        valid = local < ctx.load[fv][:, None]
-        orow = np.where(valid, ctx.onb_start[fv][:, None] + local, 0)
-        if cmax:  # then some vehicle carries passengers, so the onboard tables are not empty
-            od = _sub_ends(eo, orow.ravel())
-            fa = _sub_ends(ef, np.repeat(np.arange(len(fpts)), cmax))
-            d_fo = _dpair(ctx.net, fa, od).reshape(len(fpts), cmax)
-            reach = valid & np.isfinite(ctx.d_vo[orow])
-            vdrop = np.where(reach, ageo[orow] + ctx.prox(d_fo) + bd[orow], -np.inf)
-        else:
-            vdrop = np.zeros((len(fpts), 0))
-        if w:
-            d_fw = _dmat(ctx.net, ef, ew)
-            vpick = agew[None, :] + ctx.prox(d_fw) + bp[fv]
-            vpick = np.where(np.isfinite(ctx.d_vw[fv]), vpick, -np.inf)
-        else:
-            vpick = np.zeros((len(fpts), 0))
+        vdrop, vpick, orow = point_values(ctx, fv, _ends(ctx.net, [p for k in grp for p in points[k]]), at)
         m = np.concatenate([vdrop, vpick], axis=1)
         _collect_ties(m, fv, cmax, orow, raw_sets)
         # Fallback (spec §2.5) for vehicles that cannot pick: their Φ holds only drops.
@@ -746,12 +722,54 @@ def _score_points(
         active[k] = tuple(sorted(feas, key=ctx.key))
 
 
+@dataclass(frozen=True, eq=False)
+class PointTerms:
+    """What ``V̄`` at the horizon points reads besides the points: bonuses and ages at ``t_k + H_k``."""
+
+    pick_bonus: np.ndarray  # (A, W)
+    drop_bonus: np.ndarray  # (O,)
+    age_w: np.ndarray  # (W,)
+    age_o: np.ndarray  # (O,)
+
+
+def point_terms(ctx: Context, t: float) -> PointTerms:
+    return PointTerms(pick_bonus(ctx, t), drop_bonus(ctx, t), ctx.age_w(t), ctx.age_o(t))
+
+
+def point_values(ctx: Context, fv: np.ndarray, ef: _Ends, at: PointTerms) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``V̄`` at points ``ef`` (of vehicle indices ``fv``) of the vehicle's own drops and of every pickup.
+
+    Returns ``vdrop`` (points × Cmax: the vehicle's onboard, padded; -inf where no passenger or
+    unreachable), ``vpick`` (points × W; -inf where unreachable from the vehicle) and ``orow``, the
+    onboard row of each drop column.
+    """
+    n, w, cmax = len(fv), ctx.n_waiting, ctx.d_oo.shape[1]
+    local = np.arange(cmax)[None, :]
+    valid = local < ctx.load[fv][:, None]
+    orow = np.where(valid, ctx.onb_start[fv][:, None] + local, 0)
+    if cmax:  # then some vehicle carries passengers, so the onboard tables are not empty
+        od = _sub_ends(ctx.ends_o, orow.ravel())
+        fa = _sub_ends(ef, np.repeat(np.arange(n), cmax))
+        d_fo = _dpair(ctx.net, fa, od).reshape(n, cmax)
+        reach = valid & np.isfinite(ctx.d_vo[orow])
+        vdrop = np.where(reach, at.age_o[orow] + ctx.prox(d_fo) + at.drop_bonus[orow], -np.inf)
+    else:
+        vdrop = np.zeros((n, 0))
+    if w:
+        d_fw = _dmat(ctx.net, ef, ctx.ends_w)
+        vpick = at.age_w[None, :] + ctx.prox(d_fw) + at.pick_bonus[fv]
+        vpick = np.where(np.isfinite(ctx.d_vw[fv]), vpick, -np.inf)
+    else:
+        vpick = np.zeros((n, 0))
+    return vdrop, vpick, orow
+
+
 def _collect_ties(m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, out: dict[int, set[Target]]) -> None:
     if m.shape[1] == 0:
         return
     best = m.max(axis=1)
     ok = np.isfinite(best)
-    tol = 1e-9 * np.maximum(1.0, np.abs(np.where(ok, best, 0.0)))
+    tol = tolerances(np.where(ok, best, 0.0))
     hit = (m >= (best - tol)[:, None]) & ok[:, None]
     for r, c in zip(*np.nonzero(hit), strict=True):
         k = int(fv[r])

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -37,20 +38,17 @@ from solvers.rhc_build import (
     Context,
     RouteStep,
     Target,
-    _dmat,
-    _dpair,
     _ends_of,
     _own_drop_values,
-    _sub_ends,
-    drop_bonus,
     future_owner,
     out_degrees,
-    pick_bonus,
     planning_horizon,
+    point_terms,
+    point_values,
     priority_ranks,
 )
 from solvers.rhc_params import RHCParams
-from solvers.subproblem import EPS_REL, Subproblem
+from solvers.subproblem import Subproblem, tolerances
 
 _SNAP = 1e-9  # meters: rsopt.network's snap of an offset to the junction at an edge end
 
@@ -69,7 +67,7 @@ class ActivePairs:
                  pts: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> None:
         self.vehicle, self.kind, self.row = vehicle, kind, row
         self._ctx = ctx
-        self._raw = raw  # vehicles in need, then the raw argmax pairs (vehicle, kind, row)
+        self._raw = raw  # the vehicles scored, then the raw argmax pairs (vehicle, kind, row)
         self._pts = pts  # owner vehicle index, node, edge, offset
 
     @functools.cached_property
@@ -90,8 +88,9 @@ class ActivePairs:
         return _group(range(self._ctx.n_vehicles), self.vehicle, self.kind, self.row)
 
 
-def _group(keys: object, vehicle: np.ndarray, kind: np.ndarray, row: np.ndarray) -> dict[int, tuple[Target, ...]]:
-    out: dict[int, list[Target]] = {int(k): [] for k in keys}  # type: ignore[attr-defined]
+def _group(keys: Iterable[int], vehicle: np.ndarray, kind: np.ndarray, row: np.ndarray,
+           ) -> dict[int, tuple[Target, ...]]:
+    out: dict[int, list[Target]] = {int(k): [] for k in keys}
     for k, g, r in zip(vehicle.tolist(), kind.tolist(), row.tolist(), strict=True):
         out[k].append((g, r))
     return {k: tuple(v) for k, v in out.items()}
@@ -127,7 +126,7 @@ def horizon_point_arrays(ctx: Context, H: float, need: np.ndarray) -> tuple[np.n
     node = np.where(edge >= 0, -1, ctx.ends_v.exit_node[need])
     with np.errstate(invalid="ignore"):
         trivial = ~((radius > 0) & np.isfinite(radius))
-    tol = EPS_REL * np.maximum(1.0, np.abs(np.where(trivial, 0.0, radius)))
+    tol = tolerances(np.where(trivial, 0.0, radius))
     on_edge = edge >= 0
     e = np.where(on_edge, edge, 0)
     length = net.edge_length[e]
@@ -279,7 +278,7 @@ def _best_own_drops(ctx: Context, vehicles: np.ndarray, values: np.ndarray) -> n
     v = np.where(valid, values[rows], -np.inf)
     best = v.max(axis=1)
     ok = valid.any(axis=1)
-    tol = EPS_REL * np.maximum(1.0, np.abs(np.where(ok, best, 0.0)))
+    tol = tolerances(np.where(ok, best, 0.0))
     first = np.argmax(valid & (v >= (best - tol)[:, None]), axis=1)
     return np.where(ok, rows[np.arange(len(vehicles)), first], -1)
 
@@ -287,38 +286,15 @@ def _best_own_drops(ctx: Context, vehicles: np.ndarray, values: np.ndarray) -> n
 def _score(ctx: Context, H: float, pts: tuple[np.ndarray, ...], codes: _Codes) -> tuple[np.ndarray, np.ndarray]:
     """``V̄`` at every horizon point; the codes of the raw argmax pairs and of the drop-only fallback."""
     owner, node, edge, off = pts
-    tH = ctx.t + H
-    w = ctx.n_waiting
     cmax = ctx.d_oo.shape[1]
-    bp = pick_bonus(ctx, tH)
-    bd = drop_bonus(ctx, tH)
-    agew, ageo = ctx.age_w(tH), ctx.age_o(tH)
-    ew, eo = ctx.ends_w, ctx.ends_o
-    step = max(1, _ROW_CHUNK // max(1, w + cmax))
+    at = point_terms(ctx, ctx.t + H)
+    step = max(1, _ROW_CHUNK // max(1, ctx.n_waiting + cmax))
     raw: list[np.ndarray] = []
     fb: list[np.ndarray] = []
     for lo in range(0, len(owner), step):
         sl = slice(lo, lo + step)
         fv = owner[sl]
-        ef = _ends_of(ctx.net, node[sl], edge[sl], off[sl])
-        n = len(fv)
-        local = np.arange(cmax)[None, :]
-        valid = local < ctx.load[fv][:, None]
-        orow = np.where(valid, ctx.onb_start[fv][:, None] + local, 0)
-        if cmax:
-            od = _sub_ends(eo, orow.ravel())
-            fa = _sub_ends(ef, np.repeat(np.arange(n), cmax))
-            d_fo = _dpair(ctx.net, fa, od).reshape(n, cmax)
-            reach = valid & np.isfinite(ctx.d_vo[orow])
-            vdrop = np.where(reach, ageo[orow] + ctx.prox(d_fo) + bd[orow], -np.inf)
-        else:
-            vdrop = np.zeros((n, 0))
-        if w:
-            d_fw = _dmat(ctx.net, ef, ew)
-            vpick = agew[None, :] + ctx.prox(d_fw) + bp[fv]
-            vpick = np.where(np.isfinite(ctx.d_vw[fv]), vpick, -np.inf)
-        else:
-            vpick = np.zeros((n, 0))
+        vdrop, vpick, orow = point_values(ctx, fv, _ends_of(ctx.net, node[sl], edge[sl], off[sl]), at)
         raw.append(_ties(np.concatenate([vdrop, vpick], axis=1), fv, cmax, orow, codes))
         nopick = ~ctx.can_pick[fv]
         if nopick.any() and cmax:
@@ -333,7 +309,7 @@ def _ties(m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, codes: _Co
         return np.zeros(0, dtype=np.int64)
     best = m.max(axis=1)
     ok = np.isfinite(best)
-    tol = 1e-9 * np.maximum(1.0, np.abs(np.where(ok, best, 0.0)))
+    tol = tolerances(np.where(ok, best, 0.0))
     r_idx, c_idx = np.nonzero((m >= (best - tol)[:, None]) & ok[:, None])
     is_drop = c_idx < cmax
     row = c_idx - cmax
@@ -460,6 +436,10 @@ def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.nda
     steps: list[list[_Step]] = [[] for _ in range(n)]
     mu = ctx.mu
     c_w, c_y = (1.0 - mu) / ctx.w_max, (1.0 - mu) / ctx.y_max
+    # Look-ahead candidates of every target and their distance terms, once (the rounds gather from them).
+    kw, ko = ctx.nb_w.shape[1], ctx.nb_o.shape[1]
+    px_w = ctx.prox(np.take_along_axis(ctx.d_ww, ctx.nb_w, axis=1))
+    px_o = ctx.prox(np.take_along_axis(ctx.d_ow, ctx.nb_o, axis=1))
     with np.errstate(invalid="ignore"):  # a route into a dead end has τ = inf: as in the scalar walk, no warning
         while True:
             elig = alive & ((tk == _DROP) | (load < cap)[:, None])
@@ -486,17 +466,16 @@ def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.nda
                 best = np.zeros(len(ec))
                 # Look-ahead pickups: the first n of h's neighbours not yet picked in the simulated route.
                 n_take = np.where(is_p, cap[ec] - load[ec] - 1, cap[ec] - load[ec] + 1)
-                kw, ko = ctx.nb_w.shape[1], ctx.nb_o.shape[1]
                 kk = max(kw, ko)
                 if kk and ctx.n_waiting:
                     nb = np.full((len(ec), kk), -1, dtype=np.int64)
                     px = np.zeros((len(ec), kk))
                     if kw and is_p.any():
                         nb[is_p, :kw] = ctx.nb_w[wr[is_p]]
-                        px[is_p, :kw] = ctx.prox(np.take_along_axis(ctx.d_ww[wr[is_p]], nb[is_p, :kw], axis=1))
+                        px[is_p, :kw] = px_w[wr[is_p]]
                     if ko and (~is_p).any():
                         nb[~is_p, :ko] = ctx.nb_o[orr[~is_p]]
-                        px[~is_p, :ko] = ctx.prox(np.take_along_axis(ctx.d_ow[orr[~is_p]], nb[~is_p, :ko], axis=1))
+                        px[~is_p, :ko] = px_o[orr[~is_p]]
                     cand = nb >= 0
                     cand &= ~(nb[:, :, None] == removed[ec][:, None, :]).any(axis=2)
                     use = cand & (np.cumsum(cand, axis=1) <= n_take[:, None])
@@ -515,7 +494,7 @@ def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.nda
                 val = age + ctx.prox(d_to) + best
                 first = np.flatnonzero(np.r_[True, ec[1:] != ec[:-1]])
                 top = np.maximum.reduceat(val, first)
-                tol = EPS_REL * np.maximum(1.0, np.abs(top))
+                tol = tolerances(top)
                 lens = np.diff(np.r_[first, len(ec)])
                 ok = val >= np.repeat(top - tol, lens)
                 code = np.where(ok, hk * m_code + hr, np.iinfo(np.int64).max)

@@ -29,6 +29,11 @@ def tolerance(value: float) -> float:
     return EPS_REL * max(1.0, abs(value))
 
 
+def tolerances(values: np.ndarray) -> np.ndarray:
+    """:func:`tolerance` elementwise (the same operations, so the same bits)."""
+    return EPS_REL * np.maximum(1.0, np.abs(values))
+
+
 class RewardMode(str, Enum):
     """R2: every vehicle's first target earns its reward (default, A19). R1: only the earliest one."""
 
