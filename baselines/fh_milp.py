@@ -30,11 +30,12 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
-from baselines.insertion import EPS_REL, evaluate, fill, insert_drop, interleavings, missing_drops, stop_table
-from rsopt.errors import InputError
-from rsopt.model import Decision, Event, Objective, Plan, RunSetup, StateView, Stop, StopKind, round_time
-from rsopt.native import start_highs_quietly
-from rsopt.params import as_dict, configure
+from baselines.insertion import evaluate, fill, insert_drop, interleavings, missing_drops, stop_table
+from rsopt.core.errors import InputError
+from rsopt.core.model import Decision, Event, Objective, Plan, RunSetup, StateView, Stop, StopKind, round_time
+from rsopt.core.native import start_highs_quietly
+from rsopt.core.params import as_dict, configure
+from rsopt.core.tolerance import tolerance, tolerances
 from solvers.subproblem import SolveStatus
 
 start_highs_quietly()
@@ -188,11 +189,11 @@ def build_columns(
             seqs = fill(template, base, n + tuples)  # (T, M, n+k)
             ev = evaluate(table, seqs.reshape(-1, n + k))
             is_new = np.broadcast_to(template < 0, seqs.shape).reshape(ev.arrival.shape)
-            in_time = np.all(~is_new | (ev.arrival <= deadline + 1e-9 * max(1.0, deadline)), axis=1)
+            in_time = np.all(~is_new | (ev.arrival <= deadline + tolerance(deadline)), axis=1)
             delta = np.where(ev.feasible & in_time, ev.cost - base_cost, np.inf).reshape(len(tuples), -1)
             # Ties within tolerance go to the earliest insertion (templates are in that order).
             low = delta.min(axis=1, keepdims=True)
-            best = np.argmax(delta <= low + EPS_REL * np.maximum(1.0, np.abs(low)), axis=1)
+            best = np.argmax(delta <= low + tolerances(low), axis=1)
             best_delta = delta[np.arange(len(tuples)), best]
             for r in np.flatnonzero(np.isfinite(best_delta)):
                 qs = tuple(pool[c] for c in tuples[r])

@@ -27,11 +27,11 @@ from baselines.insertion import (
     insert_drop,
     missing_drops,
     stop_table,
-    tolerance,
 )
-from rsopt.errors import InputError
-from rsopt.model import Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop, StopKind
-from rsopt.params import as_dict, configure
+from rsopt.core.errors import InputError
+from rsopt.core.model import Decision, Event, EventKind, Objective, Plan, RunSetup, StateView, Stop, StopKind
+from rsopt.core.params import as_dict, configure
+from rsopt.core.tolerance import tolerance
 
 #: Pickup insertion costs of :class:`GreedyInsertionConfig`.
 PICK_COSTS = ("system", "own_wait")

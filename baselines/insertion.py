@@ -27,16 +27,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from rsopt.errors import InputError
-from rsopt.model import Objective, Plan, StateView, Stop, StopKind
-from rsopt.network import Point
-
-EPS_REL = 1e-9  # spec §0: eps = 1e-9 * max(1, |value|)
-
-
-def tolerance(value: float) -> float:
-    """The spec's comparison tolerance at ``value``."""
-    return EPS_REL * max(1.0, abs(value))
+from rsopt.core.errors import InputError
+from rsopt.core.model import Objective, Plan, StateView, Stop, StopKind
+from rsopt.core.network import Point
+from rsopt.core.tolerance import tolerance
 
 
 def first_minimum(values: np.ndarray) -> int:

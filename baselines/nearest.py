@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from rsopt.model import Decision, Event, EventKind, Plan, RunSetup, StateView, Stop
+from rsopt.core.model import Decision, Event, EventKind, Plan, RunSetup, StateView, Stop
 
 
 class NearestPolicy:

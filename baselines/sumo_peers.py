@@ -2,7 +2,7 @@
 
 These methods decide nothing in Python: under ``--engine sumo`` the engine runs SUMO's built-in
 dispatcher of that name on the same instance, demand and fleet, and reads the passengers' times from
-SUMO's tripinfo output (``rsopt.sumo_engine.parse_tripinfo``). Under any other engine they refuse to
+SUMO's tripinfo output (``rsopt.engines.sumo.parse_tripinfo``). Under any other engine they refuse to
 start in one line. The dispatch period defaults to 1 s, the period at which the event-driven
 controllers can react (SUMO's own default of 60 s roughly doubles waiting at low load: spec §8).
 """
@@ -14,9 +14,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from rsopt.errors import InputError
-from rsopt.model import Decision, Event, RunSetup, StateView
-from rsopt.params import as_dict, configure
+from rsopt.core.errors import InputError
+from rsopt.core.model import Decision, Event, RunSetup, StateView
+from rsopt.core.params import as_dict, configure
 
 ALGORITHMS = ("greedy", "greedyClosest", "greedyShared", "routeExtension")
 

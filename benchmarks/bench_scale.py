@@ -46,10 +46,11 @@ CASES = {
 def run_one(case: str, method: str, reference: bool, sim_s: float, warmup_s: float, seed: int) -> dict:
     """One run in this process; what the table reports."""
     import instances
-    from rsopt.methods import make_policy
-    from rsopt.metrics import passenger_table
-    from rsopt.model import Objective
-    from rsopt.simulator import StopRule, simulate
+    from rsopt.core.methods import make_policy
+    from rsopt.core.metrics import passenger_table
+    from rsopt.core.model import Objective
+    from rsopt.core.records import StopRule
+    from rsopt.engines.builtin import simulate
 
     name, vehicles, rate = CASES[case]
     inst = instances.get(name)

@@ -20,10 +20,11 @@ import time
 from pathlib import Path
 
 import instances
-from rsopt.methods import make_policy
-from rsopt.metrics import passenger_table
-from rsopt.model import Objective
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.methods import make_policy
+from rsopt.core.metrics import passenger_table
+from rsopt.core.model import Objective
+from rsopt.core.records import StopRule
+from rsopt.engines.builtin import simulate
 
 #: Columns of the decision log that hold wall-clock times.
 TIMING = ("wall_s", "build_s", "solve_s")

@@ -22,9 +22,10 @@ from typing import Any
 import numpy as np
 
 import instances
-from rsopt.methods import make_policy
-from rsopt.model import Objective, StateView
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.methods import make_policy
+from rsopt.core.model import Objective, StateView
+from rsopt.core.records import StopRule
+from rsopt.engines.builtin import simulate
 from solvers import rhc_fast
 from solvers.assignment import AssignmentSolver
 from solvers.rhc_build import build_subproblem, future_owner, make_context, planning_horizon, priority_ranks

@@ -3,7 +3,7 @@
 Usage: ``python benchmarks/soak.py [--hours 1] [--methods rhc,gh] [--seed 1] [--tracemalloc]``. Not in CI:
 one simulated hour of the 38-vehicle instance takes minutes per method. Each method runs for the
 instance's 1,200 s warm-up plus the given simulated duration, with ``check=True`` (the simulator raises
-:class:`~rsopt.simulator.InvariantError` at the first broken invariant, which is counted here and ends
+:class:`~rsopt.engines.builtin.InvariantError` at the first broken invariant, which is counted here and ends
 that method's run). Prints one line per method: events processed, decisions, solver fallbacks,
 invariant violations (must be 0), wall time, and peak memory (the process's maximum resident set, and
 with ``--tracemalloc`` the peak of Python allocations during the run). Exit code 1 on any violation.
@@ -18,10 +18,11 @@ import time
 import tracemalloc
 
 import instances
-from rsopt.metrics import passenger_table, summarize
-from rsopt.model import Objective
-from rsopt.runner import RunOptions, run
-from rsopt.simulator import InvariantError
+from rsopt.core.metrics import passenger_table, summarize
+from rsopt.core.model import Objective
+from rsopt.core.records import InvariantError
+from rsopt.engines.base import RunOptions
+from rsopt.experiment.runner import run
 
 
 def soak(method: str, *, duration_s: float, seed: int, warmup_s: float | None, trace: bool) -> dict[str, object]:

@@ -14,10 +14,11 @@ import time
 import numpy as np
 
 import instances
-from rsopt.metrics import passenger_table, summarize
-from rsopt.model import Objective
-from rsopt.runner import RunOptions, demand_until, run
-from rsopt.sumo_engine import solo_ride_times
+from rsopt.core.metrics import passenger_table, summarize
+from rsopt.core.model import Objective
+from rsopt.engines.base import RunOptions, demand_until
+from rsopt.engines.sumo.engine import solo_ride_times
+from rsopt.experiment.runner import run
 
 
 def seeds_of(text: str) -> list[int]:

@@ -1,6 +1,6 @@
 """Request streams: Poisson arrivals with uniform origins and destinations, and TLC replay/resample.
 
-A request stream is data (:class:`rsopt.model.Requests`). A :class:`Demand` turns a network, a random
+A request stream is data (:class:`rsopt.core.model.Requests`). A :class:`Demand` turns a network, a random
 generator and a horizon into one; the same generator state gives the same stream, element for element.
 """
 
@@ -13,9 +13,9 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from instances.tlc import TlcTrips
-from rsopt.errors import InputError
-from rsopt.model import Requests
-from rsopt.network import Point, RoadNetwork
+from rsopt.core.errors import InputError
+from rsopt.core.model import Requests
+from rsopt.core.network import Point, RoadNetwork
 
 #: Trips shorter than this (network distance, m) are redrawn (spec §6: "resampled if d(o,r) < 100 m").
 MIN_TRIP_M = 100.0

@@ -17,11 +17,11 @@ from typing import Any
 import numpy as np
 
 from instances.demand import Demand, Mode, PoissonDemand, TlcDemand, random_edge_points
-from instances.sumo_net import load_network, read_sumo_network
 from instances.tlc import TOLERANCE_M, EdgeMatcher, match_trips
-from rsopt.errors import InputError
-from rsopt.model import Fleet, Requests
-from rsopt.network import RoadNetwork, grid_network
+from rsopt.core.errors import InputError
+from rsopt.core.model import Fleet, Requests
+from rsopt.core.network import RoadNetwork, grid_network
+from rsopt.engines.sumo.netfile import load_network, read_sumo_network
 
 DATA = Path(__file__).resolve().with_name("data")
 
@@ -323,6 +323,31 @@ def get(name: str) -> Instance:
 @cache
 def _build(name: str) -> Instance:
     return _BUILDERS[name]()
+
+
+def aa_downtown() -> Instance:
+    """``aa-downtown`` (the entry point of the ``rsopt.instances`` group)."""
+    return get("aa-downtown")
+
+
+def nyc_10x10() -> Instance:
+    """``nyc-10x10``."""
+    return get("nyc-10x10")
+
+
+def nyc_midtown() -> Instance:
+    """``nyc-midtown``."""
+    return get("nyc-midtown")
+
+
+def nyc_midtown_1000() -> Instance:
+    """``nyc-midtown-1000``."""
+    return get("nyc-midtown-1000")
+
+
+def grid_11() -> Instance:
+    """``grid-11``."""
+    return get("grid-11")
 
 
 REPLAY_DRAIN_S = 3600.0  # a custom replay runs this long after its last request

@@ -14,8 +14,8 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-from rsopt.errors import InputError
-from rsopt.network import Point, RoadNetwork
+from rsopt.core.errors import InputError
+from rsopt.core.network import Point, RoadNetwork
 
 PICKUP_TIME = "tpep_pickup_datetime"
 DROPOFF_TIME = "tpep_dropoff_datetime"

@@ -22,34 +22,28 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
-from rsopt.errors import InputError, PolicyError, RunStopped
-from rsopt.methods import method_names
-from rsopt.model import Objective
-
-
-def _instances_module() -> Any:
-    import instances
-
-    return instances
+from rsopt.core.errors import InputError, PolicyError, RunStopped
+from rsopt.core.instances import custom_instance, get_instance, instance_names
+from rsopt.core.methods import method_names
+from rsopt.core.model import Objective
+from rsopt.core.records import EndKind, EndReason
 
 
 def _load_instance(args: argparse.Namespace) -> Any:
-    inst = _instances_module()
     if args.network and args.instance:
         raise InputError("give either --instance or --network, not both")
     if args.network:
-        return inst.custom(args.network, args.trips, vehicles=args.vehicles or 8, capacity=args.capacity or 4,
+        return custom_instance(args.network, args.trips, vehicles=args.vehicles or 8, capacity=args.capacity or 4,
                            rate_per_min=args.rate)
     if args.trips:
         raise InputError("--trips needs --network (the map the trips are matched to)")
     if not args.instance:
         raise InputError("give --instance NAME (see `rsopt instances`) or --network FILE")
-    return inst.get(args.instance)
+    return get_instance(args.instance)
 
 
 def cmd_instances(args: argparse.Namespace) -> int:
-    inst = _instances_module()
-    rows = [inst.get(name).summary() for name in inst.names()]
+    rows = [get_instance(name).summary() for name in instance_names()]
     if args.json:
         print(json.dumps(rows, indent=2, default=str))
         return 0
@@ -62,9 +56,11 @@ def cmd_instances(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from rsopt.methods import make_policy, parse_variant
-    from rsopt.progress import RunProgress
-    from rsopt.runner import RunOptions, check_out, load_engine, prepare_out, run, stop_rule, write_run
+    from rsopt.core.methods import make_policy, parse_variant
+    from rsopt.engines.base import RunOptions, load_engine, stop_rule
+    from rsopt.experiment.files import check_out, prepare_out
+    from rsopt.experiment.progress import RunProgress
+    from rsopt.experiment.runner import run, write_run
 
     # Every check comes before anything is created: bad input leaves the disk as it was.
     if not 0.0 <= args.omega <= 1.0:
@@ -119,9 +115,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     for note in summary["notes"]:
         print(f"note: {note}")
     print(f"wrote {out / 'passengers.csv'}, decisions.csv, summary.json")
-    if result.end_reason == "interrupted":
+    if result.end_reason.kind is EndKind.INTERRUPTED:
         return 130
-    if result.end_reason == f"stopped: {_SIGTERM_REASON}" or term.received:
+    if result.end_reason == EndReason(EndKind.STOPPED, cause=_SIGTERM_REASON) or term.received:
         return 143
     return 0
 
@@ -209,9 +205,9 @@ def _settings_line(instance: Any, opts: Any, stop: Any, args: argparse.Namespace
 
 
 def _experiment_from_args(args: argparse.Namespace) -> Any:
-    from rsopt.compare import Experiment, load_experiment, parse_floats, parse_seeds
-    from rsopt.methods import parse_variants
-    from rsopt.runner import RunOptions
+    from rsopt.core.methods import parse_variants
+    from rsopt.engines.base import RunOptions
+    from rsopt.experiment.compare import Experiment, load_experiment, parse_floats, parse_seeds
 
     given = [f"--{k.replace('_', '-')}" for k in ("instance", "methods", "seeds") if getattr(args, k)]
     if args.config:
@@ -234,10 +230,9 @@ def _experiment_from_args(args: argparse.Namespace) -> Any:
         deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
         check=args.check, engine=args.engine, engine_options=_engine_options(args),
     )
-    inst = _instances_module()
     names = [x.strip() for x in args.instance.split(",")]
     for n in names:
-        inst.get(n)  # an unknown name is one line now, not a failed row per run
+        get_instance(n)  # an unknown name is one line now, not a failed row per run
     return Experiment(
         instances=tuple(names), variants=tuple(parse_variants(args.methods)),
         seeds=tuple(parse_seeds(args.seeds)),
@@ -252,7 +247,7 @@ def _command_line(args: argparse.Namespace) -> str:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from rsopt.compare import console_table, sweep
+    from rsopt.experiment.compare import console_table, sweep
 
     exp = _experiment_from_args(args)
     if not args.out.strip():
@@ -270,8 +265,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from rsopt.compare import console_table, parse_seeds, sweep
-    from rsopt.reproduce import paper_report, plan
+    from rsopt.experiment.compare import console_table, parse_seeds, sweep
+    from rsopt.experiment.reproduce import paper_report, plan
 
     seeds = tuple(parse_seeds(args.seeds)) if args.seeds else None
     exp = plan(args.quick, seeds)

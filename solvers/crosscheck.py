@@ -21,10 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from rsopt.errors import InputError
-from rsopt.model import Objective
-from rsopt.params import as_dict, configure
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.errors import InputError
+from rsopt.core.model import Objective
+from rsopt.core.params import as_dict, configure
+from rsopt.core.records import StopRule
+from rsopt.engines.builtin import simulate
 from solvers.registry import load_solvers
 from solvers.rhc import RHCPolicy
 from solvers.rhc_params import PRESETS, RHCParams, preset

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from rsopt.core.tolerance import tolerance
 from solvers.subproblem import (
     RewardMode,
     Solution,
     Subproblem,
     SubproblemTooLarge,
     register_solver,
-    tolerance,
 )
 
 _CHUNK_CELLS = 1 << 21  # digits per chunk (vehicles x choices): bounds each temporary to ~16 MB

@@ -30,7 +30,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
-from rsopt.native import start_highs_quietly
+from rsopt.core.native import start_highs_quietly
 from solvers.subproblem import (
     RewardMode,
     Solution,

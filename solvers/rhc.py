@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from rsopt.errors import InputError, PolicyError
-from rsopt.model import (
+from rsopt.core.errors import InputError, PolicyError
+from rsopt.core.model import (
     IDLE,
     Decision,
     Event,
@@ -37,7 +37,7 @@ from rsopt.model import (
     StopKind,
     round_time,
 )
-from rsopt.params import as_dict, configure
+from rsopt.core.params import as_dict, configure
 from solvers.rhc_build import build_subproblem, make_context, threshold_rule, wake_horizon
 from solvers.rhc_params import CHOSEN, PAPER, RHCParams
 from solvers.subproblem import Solution, SolveStatus, SubproblemSolver

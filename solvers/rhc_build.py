@@ -29,11 +29,12 @@ from typing import Any
 
 import numpy as np
 
-from rsopt.errors import InputError
-from rsopt.model import Objective, StateView, Stop, StopKind
-from rsopt.network import Point, RoadNetwork
+from rsopt.core.errors import InputError
+from rsopt.core.model import Objective, StateView, Stop, StopKind
+from rsopt.core.network import Point, RoadNetwork
+from rsopt.core.tolerance import tolerance, tolerances
 from solvers.rhc_params import RHCParams
-from solvers.subproblem import Subproblem, tolerance, tolerances
+from solvers.subproblem import Subproblem
 
 #: Meters: a target closer than this to a vehicle is "at" the vehicle (A6).
 ZERO_M = 1e-9

@@ -14,7 +14,7 @@ per-pair Python loops replaced by array operations over all vehicles, points and
 - a pair whose future set holds nothing besides its own target has ``F = 0`` without a walk; only
   the others walk :func:`~solvers.rhc_build.future_route`;
 - what only logs and tests read (the sets by vehicle id, the routes, the points as
-  :class:`~rsopt.network.Point`) is assembled on first access.
+  :class:`~rsopt.core.network.Point`) is assembled on first access.
 
 ``tests/test_scale_equivalence.py`` checks the two builds equal on random states and whole runs.
 """
@@ -27,8 +27,9 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from rsopt.model import Stop
-from rsopt.network import Point
+from rsopt.core.model import Stop
+from rsopt.core.network import Point
+from rsopt.core.tolerance import tolerances
 from solvers.rhc_build import (
     _DROP,
     _PICK,
@@ -48,9 +49,9 @@ from solvers.rhc_build import (
     priority_ranks,
 )
 from solvers.rhc_params import RHCParams
-from solvers.subproblem import Subproblem, tolerances
+from solvers.subproblem import Subproblem
 
-_SNAP = 1e-9  # meters: rsopt.network's snap of an offset to the junction at an edge end
+_SNAP = 1e-9  # meters: rsopt.core.network's snap of an offset to the junction at an edge end
 
 
 class ActivePairs:
@@ -133,7 +134,7 @@ def horizon_point_arrays(ctx: Context, H: float, need: np.ndarray) -> tuple[np.n
     with np.errstate(invalid="ignore"):
         ahead = ~trivial & on_edge & (radius < (length - off) - tol)
     general = ~trivial & ~ahead
-    # The point ahead on the own edge: rsopt.network.edge_point's snapping to either end.
+    # The point ahead on the own edge: rsopt.core.network.edge_point's snapping to either end.
     a_off = off + np.where(ahead, radius, 0.0)
     a_node = np.where(a_off <= _SNAP, net.edge_from[e], np.where(a_off >= length - _SNAP, net.edge_to[e], -1))
     a_edge = np.where(a_node >= 0, -1, e)
@@ -157,7 +158,7 @@ def _frontiers(ctx: Context, ks: np.ndarray, radius: np.ndarray, tol: np.ndarray
     """:func:`~solvers.rhc_build.horizon_points` of the vehicles ``ks`` whose ball leaves their edge, together.
 
     Junctions at distance ``radius`` (within ``tol``), the point of every edge the frontier crosses
-    (snapped as :meth:`~rsopt.network.RoadNetwork.edge_point` snaps), dead ends inside the ball;
+    (snapped as :meth:`~rsopt.core.network.RoadNetwork.edge_point` snaps), dead ends inside the ball;
     duplicates merged, sorted junctions first, then by ``(edge, offset)``; the position itself for
     an empty frontier. Returns ``(owner, node, edge, offset)`` grouped by vehicle.
     """

@@ -1,7 +1,7 @@
 """Parameters of the event-driven RHC controller (spec §2, ambiguity register A1-A31).
 
 The objective's weights and bounds (``ω``, ``W_max``, ``Y_max``, ``T``) are *not* held here: they
-live in :class:`rsopt.model.Objective`, the one source of truth the simulator and the metrics read
+live in :class:`rsopt.core.model.Objective`, the one source of truth the simulator and the metrics read
 too, and the controller receives it in ``start(setup)``. :class:`RHCParams` holds only what is the
 controller's own.
 """
@@ -13,9 +13,9 @@ import numbers
 from dataclasses import dataclass, replace
 from typing import Any
 
-from rsopt.errors import InputError
-from rsopt.model import Objective
-from rsopt.network import RoadNetwork
+from rsopt.core.errors import InputError
+from rsopt.core.model import Objective
+from rsopt.core.network import RoadNetwork
 from solvers.subproblem import RewardMode
 
 DISCOUNT_MODES = ("exp", "none")

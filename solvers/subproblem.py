@@ -20,18 +20,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from rsopt.errors import InputError
-
-EPS_REL = 1e-9  # spec §0 tolerance: eps = 1e-9 * max(1, |value|)
-
-
-def tolerance(value: float) -> float:
-    return EPS_REL * max(1.0, abs(value))
-
-
-def tolerances(values: np.ndarray) -> np.ndarray:
-    """:func:`tolerance` elementwise (the same operations, so the same bits)."""
-    return EPS_REL * np.maximum(1.0, np.abs(values))
+from rsopt.core.errors import InputError
+from rsopt.core.tolerance import tolerance
 
 
 class RewardMode(str, Enum):

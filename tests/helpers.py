@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from rsopt.model import (
+from rsopt.core.model import (
     Decision,
     Event,
     Fleet,
@@ -19,7 +19,7 @@ from rsopt.model import (
     StopKind,
     VehicleView,
 )
-from rsopt.network import Point, RoadNetwork, build_network, node_point
+from rsopt.core.network import Point, RoadNetwork, build_network, node_point
 
 
 def line_graph(n: int, length: float = 1.0, two_way: bool = True, speed: float = 13.9) -> RoadNetwork:

@@ -11,9 +11,10 @@ import pytest
 from helpers import line_graph
 
 from rsopt.cli import main
-from rsopt.model import Decision, Event, Fleet, Objective, Requests, RunSetup, StateView
-from rsopt.network import node_point
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.model import Decision, Event, Fleet, Objective, Requests, RunSetup, StateView
+from rsopt.core.network import node_point
+from rsopt.core.records import StopRule
+from rsopt.engines.builtin import simulate
 
 TLC_HEADER = ("tpep_pickup_datetime,tpep_dropoff_datetime,pickup_longitude,pickup_latitude,"
               "dropoff_longitude,dropoff_latitude\n")
@@ -140,5 +141,5 @@ def test_interrupted_run_keeps_what_was_simulated() -> None:
     req = Requests(np.array([1.0, 2.0, 3.0, 4.0]), (node_point(0),) * 4, (node_point(2),) * 4)
     res = simulate(net, Fleet([4], [10.0], (node_point(1),)), req, _Interrupting(), Objective(),
                    stop=StopRule(end_time=100.0))
-    assert res.end_reason == "interrupted" and "interrupted" in res.notes[0]
+    assert str(res.end_reason) == "interrupted" and "interrupted" in res.notes[0]
     assert (res.events["event"] == "request").sum() == 2

@@ -154,7 +154,7 @@ def test_compare_passengers_do_not_depend_on_workers(tmp_path: Path, capsys: pyt
 
 def test_atomic_path_keeps_the_old_file_when_the_writer_fails(tmp_path: Path) -> None:
     """A writer that dies half-way through leaves the old file and no temporary file."""
-    from rsopt.runner import atomic_path
+    from rsopt.experiment.files import atomic_path
 
     target = tmp_path / "fig.png"
     target.write_bytes(b"old")

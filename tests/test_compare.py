@@ -16,7 +16,10 @@ import pandas as pd
 import pytest
 
 from rsopt.cli import main
-from rsopt.compare import (
+from rsopt.core.errors import InputError
+from rsopt.core.methods import parse_variant, parse_variants, variant
+from rsopt.engines.base import RunOptions
+from rsopt.experiment.compare import (
     WALL_COLUMNS,
     Experiment,
     RunSpec,
@@ -27,10 +30,7 @@ from rsopt.compare import (
     parse_seeds,
     sweep,
 )
-from rsopt.errors import InputError
-from rsopt.methods import parse_variant, parse_variants, variant
-from rsopt.report import paired_ratios, ratio_summary, t_interval
-from rsopt.runner import RunOptions
+from rsopt.experiment.report import paired_ratios, ratio_summary, t_interval
 
 SMALL = RunOptions(deliveries=6, warmup_s=300.0)
 

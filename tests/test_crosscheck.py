@@ -7,7 +7,7 @@ import json
 import pytest
 
 from rsopt.cli import main
-from rsopt.errors import InputError
+from rsopt.core.errors import InputError
 from solvers.crosscheck import crosscheck_params
 from solvers.rhc_params import CHOSEN, PAPER
 

@@ -22,10 +22,10 @@ from instances.demand import (
     resample_requests,
 )
 from instances.registry import DATA, MIDTOWN_NET, TLC_HEAD, TLC_SAMPLE, TLC_SLICE
-from instances.sumo_net import read_sumo_network
 from instances.tlc import COLUMNS, COORDS, EdgeMatcher, edge_polylines, match_trips, shape_xy
-from rsopt.errors import InputError
-from rsopt.network import GeoReference, Point, RoadNetwork, build_network, grid_network
+from rsopt.core.errors import InputError
+from rsopt.core.network import GeoReference, Point, RoadNetwork, build_network, grid_network
+from rsopt.engines.sumo.netfile import read_sumo_network
 
 UTM18 = "+proj=utm +zone=18 +ellps=WGS84 +datum=WGS84 +units=m +no_defs"
 OFFSET = (-583620.04, -4509691.89)  # midtown's netOffset: the grid sits in Manhattan

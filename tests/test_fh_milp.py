@@ -20,10 +20,11 @@ from baselines.fh_milp import (
     solve_columns,
 )
 from baselines.insertion import evaluate, sequence_cost, stop_table
-from rsopt.errors import InputError
-from rsopt.model import Event, EventKind, Fleet, Objective, Plan, RunSetup, StateView, Stop
-from rsopt.network import RoadNetwork, grid_network
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.errors import InputError
+from rsopt.core.model import Event, EventKind, Fleet, Objective, Plan, RunSetup, StateView, Stop
+from rsopt.core.network import RoadNetwork, grid_network
+from rsopt.core.records import StopRule
+from rsopt.engines.builtin import simulate
 
 P, D = Stop.pick, Stop.drop
 

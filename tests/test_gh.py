@@ -19,8 +19,8 @@ from baselines.insertion import (
     sequence_cost,
     stop_table,
 )
-from rsopt.errors import InputError
-from rsopt.model import (
+from rsopt.core.errors import InputError
+from rsopt.core.model import (
     Decision,
     Event,
     EventKind,
@@ -35,8 +35,9 @@ from rsopt.model import (
     StopKind,
     VehicleView,
 )
-from rsopt.network import Point, RoadNetwork, grid_network, node_point
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.network import Point, RoadNetwork, grid_network, node_point
+from rsopt.core.records import StopRule
+from rsopt.engines.builtin import simulate
 
 # The spec's oracle profile (§7): unit line graphs, v = 1, μ_w = μ_y = 0.05 at ω = 0.5.
 ORACLE = Objective(omega=0.5, w_max=10.0, y_max=10.0, horizon_T=100.0)
@@ -498,7 +499,7 @@ def test_gh_paper_inserts_drops_like_gh() -> None:
 
 def test_gh_cost_setting_is_validated_and_recorded() -> None:
     """``cost`` accepts only its two readings; ``gh`` records ``system``, ``gh-paper`` records ``own_wait``."""
-    from rsopt.methods import make_policy
+    from rsopt.core.methods import make_policy
 
     with pytest.raises(InputError, match="cost"):
         GreedyInsertionConfig(cost="everyone")

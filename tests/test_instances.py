@@ -11,7 +11,7 @@ import pytest
 
 import instances
 from instances.registry import DATA, MIDTOWN_NET, START_MARGIN_M, START_MIN_EDGE_M, TLC_HEAD, in_nyc_window
-from rsopt.errors import InputError
+from rsopt.core.errors import InputError
 
 NAMES = ["aa-downtown", "grid-11", "nyc-10x10", "nyc-midtown"]
 PAPER = {  # spec §6: fleet size, measured deliveries

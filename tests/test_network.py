@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from rsopt.errors import InputError
-from rsopt.network import Point, RoadNetwork, build_network, grid_network, manhattan_grid, node_point
+from rsopt.core.errors import InputError
+from rsopt.core.network import Point, RoadNetwork, build_network, grid_network, manhattan_grid, node_point
 
 
 def o8_network() -> RoadNetwork:

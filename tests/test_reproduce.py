@@ -5,7 +5,18 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from rsopt.reproduce import FLEETS, OMEGAS, PAPER, SWEEPS, VERSUS, _setting_key, claims, paper_report, plan, settings
+from rsopt.experiment.reproduce import (
+    FLEETS,
+    OMEGAS,
+    PAPER,
+    SWEEPS,
+    VERSUS,
+    _setting_key,
+    claims,
+    paper_report,
+    plan,
+    settings,
+)
 
 
 @pytest.mark.parametrize("row", PAPER, ids=lambda r: f"{r.table}-{r.method}-{r.omega}")

@@ -5,10 +5,11 @@ from __future__ import annotations
 import pytest
 
 import instances
-from rsopt.methods import make_policy
-from rsopt.metrics import passenger_table
-from rsopt.model import Objective
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.methods import make_policy
+from rsopt.core.metrics import passenger_table
+from rsopt.core.model import Objective
+from rsopt.core.records import StopRule
+from rsopt.engines.builtin import simulate
 from solvers.rhc import RHCPolicy
 from solvers.rhc_params import RHCParams
 from solvers.subproblem import RewardMode

@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from rsopt.errors import InputError
-from rsopt.methods import make_policy
-from rsopt.model import (
+from rsopt.core.errors import InputError
+from rsopt.core.methods import make_policy
+from rsopt.core.metrics import passenger_table
+from rsopt.core.model import (
     Event,
     EventKind,
     Fleet,
@@ -22,8 +23,10 @@ from rsopt.model import (
     Stop,
     VehicleView,
 )
-from rsopt.network import Point, RoadNetwork, build_network, node_point
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.network import Point, RoadNetwork, build_network, node_point
+from rsopt.core.records import StopRule
+from rsopt.core.tolerance import tolerance
+from rsopt.engines.builtin import simulate
 from solvers.registry import load_solvers
 from solvers.rhc import RHCPolicy, wake_time
 from solvers.rhc_build import (
@@ -38,7 +41,7 @@ from solvers.rhc_build import (
     total_travel_value,
 )
 from solvers.rhc_params import RHCParams
-from solvers.subproblem import RewardMode, Solution, Subproblem, SubproblemTooLarge, tolerance
+from solvers.subproblem import RewardMode, Solution, Subproblem, SubproblemTooLarge
 
 # The oracle profile of spec §7.
 OBJ = Objective(omega=0.5, w_max=10.0, y_max=10.0, horizon_T=100.0)
@@ -199,11 +202,11 @@ def test_far_request_to_an_idle_fleet_is_served() -> None:
     fleet = Fleet([4], [1.0], (node_point(0),))
     res = simulate(net, fleet, req, RHCPolicy(PAR, solver=BruteForce()), OBJ, stop=StopRule(deliveries=2),
                    check=True)
-    assert res.end_reason == "2 measured deliveries"
+    assert str(res.end_reason) == "2 measured deliveries"
     at1 = res.decisions[res.decisions["time"] == 1.0].iloc[0]
     assert at1["kind"] == "full" and at1["trigger"] == "request-idle"
     assert res.decisions[res.decisions["time"] == 2.5].iloc[0]["kind"] == "threshold"
-    first = res.passengers.iloc[0]
+    first = passenger_table(res).iloc[0]
     assert first["pickup_s"] == pytest.approx(10.0)  # left at t = 1, 9 m at 1 m/s
 
 

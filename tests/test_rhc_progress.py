@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 from test_rhc_oracles import OBJ, PAR, P, line, riding, state, veh, waiting
 
-from rsopt.errors import RunStopped
-from rsopt.model import Event, EventKind, Fleet, Objective, Requests, RunSetup
-from rsopt.network import Point, grid_network, node_point
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.errors import RunStopped
+from rsopt.core.model import Event, EventKind, Fleet, Objective, Requests, RunSetup
+from rsopt.core.network import Point, grid_network, node_point
+from rsopt.core.records import StopRule
+from rsopt.engines.builtin import simulate
 from solvers.assignment import AssignmentSolver
 from solvers.rhc import RHCPolicy
 from solvers.rhc_build import build_subproblem, wake_horizon
@@ -102,7 +103,7 @@ def test_run_with_a_vehicle_idling_next_to_a_passenger_finishes(gap: float, repl
     req = Requests(np.array([0.0]), (node_point(3),), (node_point(10),))
     pol = RHCPolicy(PAR.replace(replan_on_zeta=replan_on_zeta), solver=KeepIdle({0}))
     res = simulate(net, fleet, req, pol, OBJ, stop=StopRule(deliveries=1), check=True, monitor=batch_limit(500))
-    assert res.end_reason == "1 measured deliveries"
+    assert str(res.end_reason) == "1 measured deliveries"
     full = res.decisions[res.decisions["kind"] == "full"]
     assert len(full) <= 40
     assert res.end_time == pytest.approx(17.0 + 7.0)  # pickup at 17, drop-off 7 m further
@@ -159,7 +160,7 @@ def test_random_short_runs_advance_time(preset: str, mode: RewardMode, replan: b
     for k in range(3):
         seed = 1000 * k + 17 * (mode is RewardMode.R1) + 3 * replan + sorted(PRESETS).index(preset)
         res = _random_run(seed, preset, mode, replan, adversary=k % 2 == 1)
-        assert res.end_reason in ("end time reached", "no more events"), res.end_reason
+        assert str(res.end_reason) in ("end time reached", "no more events"), res.end_reason
         ev = res.events
         wakes = int((ev["event"] == "wake").sum())
         others = len(ev) - wakes

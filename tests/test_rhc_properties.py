@@ -11,13 +11,14 @@ from helpers import quarter_point, rhc_state
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rsopt.model import Fleet, Objective, Requests, StateView, Stop, StopKind
-from rsopt.network import Point, RoadNetwork, grid_network
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.model import Fleet, Objective, Requests, StateView, Stop, StopKind
+from rsopt.core.network import Point, RoadNetwork, grid_network
+from rsopt.core.records import StopRule
+from rsopt.core.tolerance import tolerance
+from rsopt.engines.builtin import simulate
 from solvers.rhc import RHCPolicy
 from solvers.rhc_build import build_subproblem, responsibility
 from solvers.rhc_params import RHCParams
-from solvers.subproblem import tolerance
 
 T_HORIZON = 100.0
 
@@ -275,7 +276,7 @@ def test_end_to_end_on_the_11x11_grid_keeps_every_invariant(solver: str) -> None
         res = simulate(net, fleet, req, pol, Objective(), stop=StopRule(deliveries=30), check=True, seed=3)
         runs.append(res)
     res = runs[0]
-    assert res.end_reason == "30 measured deliveries"
+    assert str(res.end_reason) == "30 measured deliveries"
     kinds = set(res.decisions["kind"])
     assert kinds == {"full", "threshold"}
     full = res.decisions[res.decisions["kind"] == "full"]

@@ -16,8 +16,8 @@ from hypothesis import given, settings
 from test_rhc_oracles import OBJ, PAR, BruteForce, D, P, line, pair, riding, solve, state, veh, waiting
 from test_rhc_properties import _setup, cases
 
-from rsopt.errors import InputError
-from rsopt.model import Objective, StopKind
+from rsopt.core.errors import InputError
+from rsopt.core.model import Objective, StopKind
 from solvers.registry import load_solvers
 from solvers.rhc_build import build_subproblem, discount, make_context, mean_ride_m
 from solvers.rhc_params import CHOSEN, PAPER, RHCParams

@@ -15,10 +15,11 @@ from hypothesis import given, settings
 from test_rhc_oracles import OBJ, PAR, BruteForce, D, P, line, pair, riding, solve, state, veh, waiting
 from test_rhc_properties import _setup, cases
 
-from rsopt.errors import InputError
-from rsopt.model import Fleet, Requests, StateView, StopKind
-from rsopt.network import node_point
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.errors import InputError
+from rsopt.core.model import Fleet, Requests, StateView, StopKind
+from rsopt.core.network import node_point
+from rsopt.core.records import StopRule
+from rsopt.engines.builtin import simulate
 from solvers.registry import load_solvers
 from solvers.rhc import RHCPolicy
 from solvers.rhc_build import build_subproblem, discount, held_pickup_charges, make_context
@@ -94,7 +95,7 @@ def test_exclusive_future_run_keeps_the_simulation_invariants() -> None:
     fleet = Fleet(np.array([2, 2]), np.array([1.0, 1.0]), (node_point(0), node_point(14)))
     pol = RHCPolicy(PAR.replace(exclusive_future=True, lexmin=False), solver=BruteForce())
     res = simulate(net, fleet, Requests(times, orig, dest), pol, OBJ, stop=StopRule(deliveries=n), check=True)
-    assert res.end_reason == f"{n} measured deliveries"
+    assert str(res.end_reason) == f"{n} measured deliveries"
 
 
 @settings(max_examples=40, deadline=None)

@@ -12,12 +12,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import instances
-from rsopt.errors import InputError
-from rsopt.methods import make_policy
-from rsopt.metrics import passenger_table
-from rsopt.model import Objective, StateView
-from rsopt.network import RoadNetwork, grid_network
-from rsopt.simulator import RunResult, StopRule, simulate
+from rsopt.core.errors import InputError
+from rsopt.core.methods import make_policy
+from rsopt.core.metrics import passenger_table
+from rsopt.core.model import Objective, StateView
+from rsopt.core.network import RoadNetwork, grid_network
+from rsopt.core.records import RunResult, StopRule
+from rsopt.engines.builtin import simulate
 from solvers.rhc_build import build_subproblem
 from solvers.rhc_params import CHOSEN, PAPER
 

@@ -10,11 +10,12 @@ import pytest
 from helpers import RandomPolicy, line_graph, random_fleet, random_requests
 
 from baselines.nearest import NearestPolicy
-from rsopt.errors import InputError, PolicyError
-from rsopt.metrics import passenger_table, summarize
-from rsopt.model import Decision, Event, EventKind, Fleet, Objective, Plan, Requests, RunSetup, StateView, Stop
-from rsopt.network import grid_network, manhattan_grid, node_point
-from rsopt.simulator import StopRule, simulate
+from rsopt.core.errors import InputError, PolicyError
+from rsopt.core.metrics import passenger_table, summarize
+from rsopt.core.model import Decision, Event, EventKind, Fleet, Objective, Plan, Requests, RunSetup, StateView, Stop
+from rsopt.core.network import grid_network, manhattan_grid, node_point
+from rsopt.core.records import StopRule
+from rsopt.engines.builtin import simulate
 
 
 class Scripted:
@@ -60,7 +61,7 @@ def test_single_trip_times_by_hand() -> None:
 def test_mid_edge_points_and_one_way_streets() -> None:
     """On a one-way line a vehicle ahead of its passenger must go around; mid-edge offsets count exactly."""
     # Ring 0->1->2->3->0 of 100 m edges, one-way.
-    from rsopt.network import build_network
+    from rsopt.core.network import build_network
 
     edges = [(f"e{a}", a, (a + 1) % 4, 100.0, 10.0) for a in range(4)]
     net = build_network("ring", ["0", "1", "2", "3"], np.zeros((4, 2)), edges)
@@ -107,7 +108,7 @@ def test_same_time_events_are_processed_in_spec_order() -> None:
     res = simulate(net, fleet, req, _DropAfterPick(pol), Objective(), stop=StopRule(end_time=50), check=True)
     batches = {t: kinds for t, kinds in pol.seen}
     assert batches[10.0] == (EventKind.DROPOFF, EventKind.REQUEST)
-    assert res.end_reason == "no more events" and res.end_time == 50
+    assert str(res.end_reason) == "no more events" and res.end_time == 50
 
 
 class _DropAfterPick:

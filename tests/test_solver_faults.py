@@ -12,9 +12,10 @@ import pytest
 
 import instances
 from rsopt.cli import main
-from rsopt.metrics import passenger_table, summarize
-from rsopt.model import Objective
-from rsopt.simulator import RunResult, StopRule, simulate
+from rsopt.core.metrics import passenger_table, summarize
+from rsopt.core.model import Objective
+from rsopt.core.records import RunResult, StopRule
+from rsopt.engines.builtin import simulate
 from solvers.rhc import RHCPolicy
 from solvers.rhc_params import CHOSEN
 from solvers.subproblem import Solution, SolveStatus, Subproblem
@@ -95,7 +96,7 @@ def test_rhc_keeps_current_targets_when_the_fallback_fails_too(monkeypatch: pyte
     monkeypatch.setattr(solvers.rhc, "_registered_solvers",
                         lambda: {"fast": lambda: FailingSolver(exc=RuntimeError("down"))})
     res = _run(RHCPolicy(CHOSEN, solver=FailingSolver(every=3), name="rhc"), deliveries=5)
-    assert res.end_reason == "5 measured deliveries"
+    assert str(res.end_reason) == "5 measured deliveries"
     kept = res.decisions[res.decisions["fallback"] == "keep"]
     assert len(kept) > 0 and (kept["changes"].isna()).all()
     assert kept["fault"].str.contains("'fast' failed too").all()
@@ -127,7 +128,7 @@ def test_fh_milp_keeps_plans_when_highs_fails(monkeypatch: pytest.MonkeyPatch) -
     inst = instances.get("grid-11")
     res = simulate(inst.network, inst.make_fleet(1), inst.make_requests(1, until_s=900.0), fh.make_fh_milp(), OBJ,
                    stop=StopRule(end_time=900.0), seed=1)
-    assert res.end_reason == "end time reached"
+    assert str(res.end_reason) == "end time reached"
     s = summarize(res, passenger_table(res))
     periodic = res.decisions[res.decisions["kind"] == "periodic"]
     assert s["fallbacks"] == len(periodic) > 0

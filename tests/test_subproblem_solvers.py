@@ -24,7 +24,8 @@ from hypothesis import strategies as st
 import solvers.assignment as assignment
 import solvers.enumeration as enumeration
 import solvers.milp as milp
-from rsopt.errors import InputError
+from rsopt.core.errors import InputError
+from rsopt.core.tolerance import tolerance
 from solvers.assignment import AssignmentSolver, r1_candidate_values
 from solvers.enumeration import EnumerationSolver
 from solvers.milp import CvxpyMilpSolver, formulate, map_status
@@ -37,7 +38,7 @@ from solvers.random_subproblems import (
     subproblem_from_options,
 )
 from solvers.registry import load_solvers
-from solvers.subproblem import FREE, RewardMode, SolveStatus, Subproblem, SubproblemTooLarge, tolerance
+from solvers.subproblem import FREE, RewardMode, SolveStatus, Subproblem, SubproblemTooLarge
 
 SOLVERS = load_solvers()
 NAMES = sorted(SOLVERS)

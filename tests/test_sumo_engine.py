@@ -12,15 +12,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rsopt.errors import InputError
-from rsopt.metrics import PASSENGER_COLUMNS, passenger_table, summarize
-from rsopt.model import Decision, Event, Fleet, Objective, Requests, RunSetup, StateView
-from rsopt.network import RoadNetwork, grid_network
-from rsopt.runner import RunOptions, run
-from rsopt.simulator import RunResult
+from rsopt.core.errors import InputError
+from rsopt.core.metrics import PASSENGER_COLUMNS, passenger_table, summarize
+from rsopt.core.model import Decision, Event, Fleet, Objective, Requests, RunSetup, StateView
+from rsopt.core.network import RoadNetwork, grid_network
+from rsopt.core.records import RunResult
+from rsopt.engines.base import RunOptions
+from rsopt.experiment.runner import run
 
 libsumo = pytest.importorskip("libsumo")
-sumo_engine = pytest.importorskip("rsopt.sumo_engine")
+sumo_engine = pytest.importorskip("rsopt.engines.sumo.engine")
 
 DATA = Path(__file__).resolve().parent / "data" / "sumo"
 GRID = grid_network(4, 4, 150.0, name="grid-4")
@@ -231,7 +232,7 @@ def test_failed_run_closes_sumo_and_the_next_run_works() -> None:
 def test_step_limit_ends_a_run() -> None:
     """``max_steps`` ends a run that would go on, and says so."""
     r = run_small("nearest", max_steps=30)
-    assert r.end_reason == "step limit reached" and r.end_time <= 31
+    assert str(r.end_reason) == "step limit reached" and r.end_time <= 31
     assert any("step limit" in n for n in r.notes)
 
 
@@ -317,12 +318,12 @@ class Switcher:
         if self.calls > 12:
             clear = {j: v.plan for j, v in state.vehicles.items()}
             if self.calls == 13:  # hand over with clean plans: drops for riders, no picks
-                from rsopt.model import Stop
+                from rsopt.core.model import Stop
 
                 clear = {j: tuple(Stop.drop(i) for i in v.onboard) for j, v in state.vehicles.items()}
                 return Decision(clear, kind="handover")
             return self.nearest.decide(state, events)
-        from rsopt.model import Stop
+        from rsopt.core.model import Stop
 
         ids = sorted(state.vehicles)
         plans: dict[int, tuple[Stop, ...]] = {j: tuple(Stop.drop(i) for i in state.vehicles[j].onboard) for j in ids}
@@ -361,7 +362,7 @@ def _restricted_grid(folder: Path) -> Path:
     """GRID as a SUMO file with the turn 1to5 -> 5to6 deleted."""
     import subprocess
 
-    from instances.sumo_net import sumo_env, sumo_home
+    from rsopt.engines.sumo.netfile import sumo_env, sumo_home
 
     plain = sumo_engine.write_network(GRID, None, folder)
     (folder / "no-turn.con.xml").write_text('<connections><delete from="1to5" to="5to6"/></connections>')
@@ -373,7 +374,7 @@ def _restricted_grid(folder: Path) -> Path:
 
 def test_connection_network_respects_a_deleted_turn(tmp_path: Path) -> None:
     """Without the turn, the connection-aware distance goes round the block; the junction graph does not."""
-    from instances.sumo_net import connection_network
+    from rsopt.engines.sumo.netfile import connection_network
 
     cn, via = connection_network(_restricted_grid(tmp_path), name="restricted")
     a, b = cn.edge_point(cn.edge_index("1to5"), 75.0), cn.edge_point(cn.edge_index("5to6"), 75.0)
@@ -396,7 +397,7 @@ def test_engine_plans_on_the_restricted_file(tmp_path: Path) -> None:
 def test_midtown_connection_scc_is_473_edges() -> None:
     """On the shipped midtown network the connection-aware SCC keeps 473 of the 494 junction-level edges."""
     from instances.registry import MIDTOWN_NET, _data
-    from instances.sumo_net import connection_network
+    from rsopt.engines.sumo.netfile import connection_network
 
     cn, _ = connection_network(_data(MIDTOWN_NET), name="midtown")
     assert sum("->" not in e for e in cn.edge_ids) == 473

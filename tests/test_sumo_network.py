@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from instances.registry import AA_NET, DATA, MIDTOWN_NET
-from instances.sumo_net import load_network, read_osm_network, read_sumo_network
 from instances.tlc import project
-from rsopt.errors import InputError
-from rsopt.network import node_point
+from rsopt.core.errors import InputError
+from rsopt.core.network import node_point
+from rsopt.engines.sumo.netfile import load_network, read_osm_network, read_sumo_network
 
 sumolib = pytest.importorskip("sumolib")
 

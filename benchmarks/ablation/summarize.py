@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from rsopt.report import paired_ratios, ratio_summary
+from rsopt.experiment.report import paired_ratios, ratio_summary
 
 
 def main() -> None:

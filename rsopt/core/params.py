@@ -18,7 +18,7 @@ import typing
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
-from rsopt.errors import InputError
+from rsopt.core.errors import InputError
 
 T = TypeVar("T")
 

@@ -53,9 +53,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from rsopt.errors import InputError, PolicyError, RunStopped
-from rsopt.model import (
-    Decision,
+from rsopt.core.errors import InputError
+from rsopt.core.model import (
     Event,
     EventKind,
     Fleet,
@@ -70,12 +69,23 @@ from rsopt.model import (
     VehicleView,
     round_time,
 )
-from rsopt.network import Point, RoadNetwork, node_point
-from rsopt.params import configure
-from rsopt.simulator import EVENT_COLUMNS, EVENT_NAMES, Monitor, RunResult, StopRule
+from rsopt.core.network import Point, RoadNetwork, node_point
+from rsopt.core.params import configure
+from rsopt.core.records import EVENT_COLUMNS, EVENT_NAMES, EndKind, EndReason, Monitor, RunResult, StopRule
+from rsopt.engines.contract import (
+    Checked,
+    decision_row,
+    decision_table,
+    measured_by_time,
+    run_loop,
+    short_note,
+    validate_decision,
+)
+from rsopt.engines.sumo.netfile import connection_network, edge_lengths, sumo_env, sumo_home
 
 if TYPE_CHECKING:
-    from rsopt.runner import InstanceLike, RunOptions
+    from rsopt.core.instances import InstanceLike
+    from rsopt.engines.base import RunOptions
 
 #: Consecutive steps a dispatch whose stops SUMO could not all place is tried again.
 MAX_RETRIES = 60
@@ -162,8 +172,6 @@ class SumoNetwork:
 
 
 def _netconvert(args: list[str], what: str) -> None:
-    from instances.sumo_net import sumo_env, sumo_home
-
     cmd = [str(sumo_home() / "bin" / "netconvert"), *args, "--no-warnings"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, env=sumo_env(), timeout=600, check=False)
@@ -210,14 +218,10 @@ def sumo_network(base: RoadNetwork, source: Path | None, folder: Path, *, turns:
     """Write SUMO's network for ``base`` and build the network the policy plans on."""
     net_file = write_network(base, source, folder)
     if not turns:
-        from instances.sumo_net import edge_lengths
-
         lengths = edge_lengths(net_file)
         scale = {e: lengths[eid] / float(base.edge_length[e]) for e, eid in enumerate(base.edge_ids)
                  if eid in lengths and abs(lengths[eid] - float(base.edge_length[e])) > 1e-6}
         return SumoNetwork(net_file, base, False, {}, MappingProxyType(scale))
-    from instances.sumo_net import connection_network
-
     net, via = connection_network(net_file, name=base.name)
     return SumoNetwork(net_file, net, True, via)
 
@@ -335,8 +339,6 @@ def _sumo_module(gui: bool) -> ModuleType:
 
 
 def _start(sim: ModuleType, cmd: list[str], folder: Path, gui: bool) -> None:
-    from instances.sumo_net import sumo_home
-
     cmd = [str(sumo_home() / "bin" / cmd[0]), *cmd[1:]] if gui else cmd
     try:
         sim.start(cmd)
@@ -597,49 +599,15 @@ class _Run:
                          MappingProxyType(onboard))
 
     def _decide(self, t: float, batch: list[Event]) -> None:
+        view = self._view(t)
         w0 = _time.perf_counter()
-        decision = self.policy.decide(self._view(t), batch)
+        decision = self.policy.decide(view, batch)
         wall = _time.perf_counter() - w0
         if decision is None:
             return
-        self._apply(t, decision)
-        row: dict[str, Any] = {"epoch": len(self.decisions), "time": t, "kind": decision.kind,
-                               "n_events": len(batch), "wall_s": wall}
-        row.update(decision.stats)
-        self.decisions.append(row)
-
-    def _validate(self, d: Decision) -> dict[int, list[Stop]]:
-        name = self.policy.name
-        new: dict[int, list[Stop]] = {}
-        for j, plan in d.controls.items():
-            if not isinstance(j, (int, np.integer)) or not (0 <= j < len(self.fleet)) or not self.active[int(j)]:
-                raise PolicyError(f"policy {name!r}: control for vehicle {j!r}, which is not in service")
-            j = int(j)
-            load, seen = len(self.onboard[j]), set()
-            for s in plan:
-                if not isinstance(s, Stop) or s in seen or not (0 <= s.passenger < len(self.requests)):
-                    raise PolicyError(f"policy {name!r}: vehicle {j}: {s!r} is not a valid stop of its plan")
-                seen.add(s)
-                if s.kind is StopKind.PICK:
-                    if self.state[s.passenger] != -1:
-                        raise PolicyError(f"policy {name!r}: vehicle {j}: pick {s.passenger}, who is not waiting")
-                    load += 1
-                    if load > int(self.fleet.capacity[j]):
-                        raise PolicyError(f"policy {name!r}: vehicle {j}: pick {s.passenger} exceeds capacity")
-                elif s.passenger in self.onboard[j]:
-                    load -= 1
-                else:
-                    raise PolicyError(f"policy {name!r}: vehicle {j}: drop {s.passenger}, who is not on board")
-            new[j] = list(plan)
-        holder: dict[int, int] = {}
-        for j in range(len(self.fleet)):
-            for s in new.get(j, self.plan[j]):
-                if s.kind is StopKind.PICK:
-                    if s.passenger in holder:
-                        raise PolicyError(f"policy {name!r}: vehicles {holder[s.passenger]} and {j} "
-                                          f"both plan pick {s.passenger}")
-                    holder[s.passenger] = j
-        return new
+        checked = validate_decision(view, decision, policy=self.policy.name, n_passengers=len(self.requests))
+        self._apply(t, checked)
+        self.decisions.append(decision_row(len(self.decisions), t, decision, len(batch), wall))
 
     def _sumo_list(self, j: int) -> list[tuple[int, StopKind]]:
         """The stops SUMO is to serve for taxi ``j``: its plan, riders passed on the way, the other riders."""
@@ -683,17 +651,11 @@ class _Run:
             todo.remove(k)
         return out
 
-    def _apply(self, t: float, d: Decision) -> None:
-        new = self._validate(d)
-        for j, plan in new.items():
-            self.plan[j] = plan
-        if d.wake_at is not None:
-            if math.isfinite(d.wake_at):
-                if not d.wake_at > t:
-                    raise PolicyError(f"policy {self.policy.name!r}: wake-up at {d.wake_at} is not after now ({t})")
-                self.wake_at = float(d.wake_at)
-            else:
-                self.wake_at = None
+    def _apply(self, t: float, checked: Checked) -> None:
+        for j, plan in checked.plans.items():
+            self.plan[j] = list(plan)
+        if checked.wake_at is not None:
+            self.wake_at = checked.wake_at if math.isfinite(checked.wake_at) else None
         wanted = {j: self._sumo_list(j) for j in range(len(self.fleet)) if self.active[j]}
         changed = [j for j, lst in wanted.items() if lst != self.sent[j]]
         if not changed:
@@ -816,74 +778,62 @@ class _Run:
     def run(self, cmd: list[str], folder: Path) -> RunResult:
         wall0 = _time.perf_counter()
         sim = self.sim
-        notes: list[str] = []
-        limit = self.stop.end_time if self.stop.end_time is not None else self.stop.time_limit
+        limit = self.stop.limit
         max_steps = self.settings.max_steps or int(math.ceil(limit / self.settings.step_s)) + 2
         self.policy.start(RunSetup(self.net, self.fleet, self.objective, False, self.seed))
-        end_reason = "step limit reached"
         last_request = float(self.requests.time[-1]) if len(self.requests) else 0.0
         _start(sim, cmd, folder, self.settings.gui)
         present: set[str] = set()
+
+        def loop() -> EndReason:
+            nonlocal present
+            for _ in range(max_steps):
+                sim.simulationStep()
+                t = round_time(sim.simulation.getTime())
+                if t > limit + 1e-9:
+                    return EndReason.at_limit(self.stop)
+                self.now = t
+                self.teleports += int(sim.simulation.getStartingTeleportNumber())
+                present = _in_simulation(sim, present)
+                batch = self._observe(t, present)
+                if self.stop.deliveries is not None and len(self.measured) >= self.stop.deliveries:
+                    del self.measured[self.stop.deliveries:]
+                    return EndReason(EndKind.DELIVERIES, count=self.stop.deliveries)
+                if batch:
+                    self._decide(t, batch)
+                for j in [k for k, n in self.retry.items() if n <= MAX_RETRIES and self.active[k]]:
+                    self._dispatch(t, j, self._sumo_list(j))
+                if self.monitor is not None:
+                    self.monitor(t, len(self.measured))
+                # Every person delivered, or gone from SUMO (refused routes): nothing more will happen.
+                if t >= last_request + 2 * self.settings.step_s and sim.person.getIDCount() == 0:
+                    return EndReason(EndKind.NO_MORE_EVENTS)
+            return EndReason(EndKind.STEP_LIMIT)
+
         try:
-            try:
-                for _ in range(max_steps):
-                    sim.simulationStep()
-                    t = round_time(sim.simulation.getTime())
-                    if t > limit + 1e-9:
-                        end_reason = "end time reached" if self.stop.end_time is not None else "time limit reached"
-                        break
-                    self.now = t
-                    self.teleports += int(sim.simulation.getStartingTeleportNumber())
-                    present = _in_simulation(sim, present)
-                    batch = self._observe(t, present)
-                    if self.stop.deliveries is not None and len(self.measured) >= self.stop.deliveries:
-                        del self.measured[self.stop.deliveries:]
-                        end_reason = f"{self.stop.deliveries} measured deliveries"
-                        break
-                    if batch:
-                        self._decide(t, batch)
-                    for j in [k for k, n in self.retry.items() if n <= MAX_RETRIES and self.active[k]]:
-                        self._dispatch(t, j, self._sumo_list(j))
-                    if self.monitor is not None:
-                        self.monitor(t, len(self.measured))
-                    # Every person delivered, or gone from SUMO (refused routes): nothing more will happen.
-                    if t >= last_request + 2 * self.settings.step_s and sim.person.getIDCount() == 0:
-                        end_reason = "no more events"
-                        break
-            except KeyboardInterrupt:
-                end_reason = "interrupted"
-                notes.append(f"interrupted by the user at t={self.now:g} s: a partial run")
-            except RunStopped as exc:
-                end_reason = f"stopped: {exc.reason}"
-                notes.append(f"stopped at t={self.now:g} s ({exc.reason}): a partial run")
+            end_reason, notes = run_loop(loop, lambda: self.now)
         finally:
             _close(sim)
-        if end_reason == "no more events" and self.stop.end_time is not None:
+        if end_reason.kind is EndKind.NO_MORE_EVENTS and self.stop.end_time is not None:
             self.now = self.stop.end_time
-        if end_reason == "step limit reached":
+        if end_reason.kind is EndKind.STEP_LIMIT:
             notes.append(f"stopped at the step limit ({max_steps} steps of {self.settings.step_s:g} s)")
-        if self.stop.deliveries is not None and len(self.measured) < self.stop.deliveries:
-            notes.append(f"stopped short: {len(self.measured)} of {self.stop.deliveries} measured deliveries "
-                         f"({end_reason})")
+        notes += short_note(self.stop, len(self.measured), end_reason)
         return self._result(notes, end_reason, wall0)
 
-    def _result(self, notes: list[str], end_reason: str, wall0: float) -> RunResult:
+    def _result(self, notes: list[str], end_reason: EndReason, wall0: float) -> RunResult:
         end_t = self.now
         for j in range(len(self.fleet)):
             self._row(end_t, "end", j, -1, None)
         if self.stop.deliveries is None:
-            self.measured = sorted((int(i) for i in np.flatnonzero(np.isfinite(self.sigma))
-                                    if self.sigma[i] >= self.stop.warmup), key=lambda i: (self.sigma[i], i))
+            self.measured = measured_by_time(self.sigma, self.stop.warmup)
         notes += self._robustness_notes()
         notes += prediction_notes(self.errors)
         events = pd.DataFrame(self.log, columns=EVENT_COLUMNS)
         events = events.sort_values("time", kind="mergesort").reset_index(drop=True)
-        decisions = pd.DataFrame(self.decisions)
-        if decisions.empty:
-            decisions = pd.DataFrame(columns=["epoch", "time", "kind", "n_events", "wall_s"])
         return RunResult(
-            events=events, decisions=decisions, requests=self.requests, fleet=self.fleet, network=self.net,
-            objective=self.objective, stop=self.stop, policy=self.policy.name, seed=self.seed,
+            events=events, decisions=decision_table(self.decisions), requests=self.requests, fleet=self.fleet,
+            network=self.net, objective=self.objective, stop=self.stop, policy=self.policy.name, seed=self.seed,
             end_reason=end_reason, end_time=end_t, measured=tuple(int(i) for i in self.measured),
             notes=tuple(notes), wall_s=_time.perf_counter() - wall0,
         )
@@ -942,7 +892,7 @@ def run_peer(
     read the taxis' odometers at pickups and drop-offs, for the distance metrics.
     """
     wall0 = _time.perf_counter()
-    limit = stop.end_time if stop.end_time is not None else stop.time_limit
+    limit = stop.limit
     max_steps = settings.max_steps or int(math.ceil(limit / settings.step_s)) + 2
     n = len(fleet)
     onboard: list[set[str]] = [set() for _ in range(n)]
@@ -952,55 +902,49 @@ def run_peer(
     delivered = 0
     teleports = 0
     now = 0.0
-    end_reason = "step limit reached"
-    notes: list[str] = []
     _start(sim, cmd, folder, settings.gui)
     present: set[str] = set()
+
+    def loop() -> EndReason:
+        nonlocal present, delivered, teleports, now
+        for _ in range(max_steps):
+            sim.simulationStep()
+            t = round_time(sim.simulation.getTime())
+            if t > limit + 1e-9:
+                return EndReason.at_limit(stop)
+            now = t
+            teleports += int(sim.simulation.getStartingTeleportNumber())
+            present = _in_simulation(sim, present)
+            for j in range(n):
+                tid = f"t{j}"
+                if tid not in present:
+                    continue
+                if math.isnan(joined[j]):
+                    joined[j] = t
+                odo = float(sim.vehicle.getDistance(tid))
+                odo_end[j] = odo
+                now_in = set(sim.vehicle.getPersonIDList(tid))
+                for pid in now_in - onboard[j]:
+                    odo_at[("pickup", int(pid[1:]))] = odo
+                for pid in onboard[j] - now_in:
+                    odo_at[("dropoff", int(pid[1:]))] = odo
+                    if t >= stop.warmup:
+                        delivered += 1
+                onboard[j] = now_in
+            if monitor is not None:
+                monitor(t, delivered)
+            if stop.deliveries is not None and delivered >= stop.deliveries:
+                return EndReason(EndKind.DELIVERIES, count=stop.deliveries)
+            last = float(requests.time[-1]) if len(requests) else 0.0
+            if t >= last + 2 * settings.step_s and sim.person.getIDCount() == 0:
+                return EndReason(EndKind.NO_MORE_EVENTS)
+        return EndReason(EndKind.STEP_LIMIT)
+
     try:
-        try:
-            for _ in range(max_steps):
-                sim.simulationStep()
-                t = round_time(sim.simulation.getTime())
-                if t > limit + 1e-9:
-                    end_reason = "end time reached" if stop.end_time is not None else "time limit reached"
-                    break
-                now = t
-                teleports += int(sim.simulation.getStartingTeleportNumber())
-                present = _in_simulation(sim, present)
-                for j in range(n):
-                    tid = f"t{j}"
-                    if tid not in present:
-                        continue
-                    if math.isnan(joined[j]):
-                        joined[j] = t
-                    odo = float(sim.vehicle.getDistance(tid))
-                    odo_end[j] = odo
-                    now_in = set(sim.vehicle.getPersonIDList(tid))
-                    for pid in now_in - onboard[j]:
-                        odo_at[("pickup", int(pid[1:]))] = odo
-                    for pid in onboard[j] - now_in:
-                        odo_at[("dropoff", int(pid[1:]))] = odo
-                        if t >= stop.warmup:
-                            delivered += 1
-                    onboard[j] = now_in
-                if monitor is not None:
-                    monitor(t, delivered)
-                if stop.deliveries is not None and delivered >= stop.deliveries:
-                    end_reason = f"{stop.deliveries} measured deliveries"
-                    break
-                last = float(requests.time[-1]) if len(requests) else 0.0
-                if t >= last + 2 * settings.step_s and sim.person.getIDCount() == 0:
-                    end_reason = "no more events"
-                    break
-        except KeyboardInterrupt:
-            end_reason = "interrupted"
-            notes.append(f"interrupted by the user at t={now:g} s: a partial run")
-        except RunStopped as exc:
-            end_reason = f"stopped: {exc.reason}"
-            notes.append(f"stopped at t={now:g} s ({exc.reason}): a partial run")
+        end_reason, notes = run_loop(loop, lambda: now)
     finally:
         _close(sim)  # SUMO writes tripinfo.xml on close
-    if end_reason == "no more events" and stop.end_time is not None:
+    if end_reason.kind is EndKind.NO_MORE_EVENTS and stop.end_time is not None:
         now = stop.end_time
     table, _ = parse_tripinfo(folder / "tripinfo.xml")
     events = peer_events(table, requests, fleet, joined, odo_at, odo_end, now)
@@ -1008,8 +952,7 @@ def run_peer(
         ["time", "passenger"], kind="mergesort")
     measured = [int(i) for i in drops["passenger"]]
     if stop.deliveries is not None:
-        if len(measured) < stop.deliveries:
-            notes.append(f"stopped short: {len(measured)} of {stop.deliveries} measured deliveries ({end_reason})")
+        notes += short_note(stop, len(measured), end_reason)
         measured = measured[: stop.deliveries]
     notes.append(f"sumo: SUMO's own {policy.sumo_algorithm} dispatcher, period {policy.dispatch_period_s:g} s; "
                  f"times from tripinfo; step {settings.step_s:g} s, dwell {settings.pickup_dwell_s:g} s / "
@@ -1020,7 +963,7 @@ def run_peer(
     if unserved:
         notes.append(f"sumo: {unserved} persons were not picked up by the end")
     return RunResult(
-        events=events, decisions=pd.DataFrame(columns=["epoch", "time", "kind", "n_events", "wall_s"]),
+        events=events, decisions=decision_table([]),
         requests=requests, fleet=fleet, network=sn.network, objective=objective, stop=stop, policy=policy.name,
         seed=seed, end_reason=end_reason, end_time=now, measured=tuple(measured), notes=tuple(notes),
         wall_s=_time.perf_counter() - wall0,
@@ -1075,8 +1018,6 @@ def solo_ride_times(
     share the roads (and the traffic lights) but, at taxi demand rates, barely meet. ``NaN`` where a car
     did not arrive.
     """
-    from instances.sumo_net import sumo_env, sumo_home
-
     with tempfile.TemporaryDirectory(prefix="rsopt-solo-") as tmp:
         folder = Path(tmp)
         sn = sumo_network(network, source, folder, turns=turns)

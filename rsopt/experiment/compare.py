@@ -29,11 +29,16 @@ from typing import Any
 
 import pandas as pd
 
-from rsopt.errors import InputError, RunStopped
-from rsopt.methods import Variant, variant
-from rsopt.model import Objective
-from rsopt.progress import SweepProgress as Progress
-from rsopt.runner import RunOptions, _atomic_write, _json_default, load_engine, package_versions, prepare_out
+from rsopt.core.errors import InputError, RunStopped
+from rsopt.core.instances import get_instance
+from rsopt.core.methods import Variant, variant
+from rsopt.core.model import Objective
+from rsopt.core.records import EndKind, EndReason, StopRule
+from rsopt.engines.base import RunOptions, load_engine
+from rsopt.engines.contract import short_note
+from rsopt.experiment.files import atomic_write, json_default, prepare_out
+from rsopt.experiment.progress import SweepProgress as Progress
+from rsopt.experiment.runner import package_versions
 
 #: The per-run table, in this column order (``docs/compare.md`` defines each column).
 RUN_COLUMNS = [
@@ -201,12 +206,6 @@ def build_specs(
 
 
 # ---------------------------------------------------------------------------------------- running one
-def _instance(name: str) -> Any:
-    import instances
-
-    return instances.get(name)
-
-
 class _Deadline:
     """A run monitor: stops the run past its wall-time limit, reports progress now and then."""
 
@@ -232,13 +231,13 @@ def execute(spec: RunSpec, run_timeout: float | None = None,
     Never raises for a run that fails: its row says why (``status``), so that one run never stops a
     sweep. The wall-time limit stops the run and keeps what it simulated (``status`` says so).
     """
-    from rsopt.metrics import passenger_table, summarize
-    from rsopt.runner import run
+    from rsopt.core.metrics import passenger_table, summarize
+    from rsopt.experiment.runner import run
 
     t0 = time.perf_counter()
     alarm = _arm_alarm(run_timeout)
     try:
-        inst = _instance(spec.instance)
+        inst = get_instance(spec.instance)
         result = run(inst, spec.variant.method, seed=spec.seed, objective=Objective(omega=spec.omega),
                      opts=spec.options, overrides=dict(spec.variant.overrides),
                      monitor=_Deadline(run_timeout, report))
@@ -248,24 +247,26 @@ def execute(spec: RunSpec, run_timeout: float | None = None,
                                  "demand_source": result.requests.source,
                                  "vehicles": len(result.fleet),
                                  "capacity": sorted({int(c) for c in result.fleet.capacity})}
-        error = None
+        error, reason = None, result.end_reason
+        status = _status(summary, reason, result.stop)
     except Exception as exc:  # noqa: BLE001 - a failed run is a row, not a crashed sweep
-        passengers, summary = None, None
+        passengers, summary, reason, status = None, None, None, None
         error = f"error: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
     except RunStopped as stop:  # the alarm fired outside the simulator's own loop
-        passengers, summary = None, None
-        error = f"stopped: {stop.reason}"
+        passengers, summary, reason, status = None, None, None, None
+        error = str(EndReason(EndKind.STOPPED, cause=stop.reason))
     finally:
         _disarm_alarm(alarm)
     wall = time.perf_counter() - t0
-    row = _row(spec, summary, error, wall)
+    row = _row(spec, summary, status or error, wall)
     csv = ""
     if passengers is not None:
         keyed = passengers.copy()
         for col, val in reversed(list(_keys(spec).items())):
             keyed.insert(0, col, val)
         csv = keyed.to_csv(index=False, float_format="%.6f", lineterminator="\n")
-    return {"format": FORMAT, "spec": spec.to_json(), "row": row, "summary": summary, "passengers_csv": csv}
+    return {"format": FORMAT, "spec": spec.to_json(), "row": row, "summary": summary, "passengers_csv": csv,
+            "end_kind": reason.kind.name if reason is not None else None}
 
 
 def _keys(spec: RunSpec) -> dict[str, Any]:
@@ -292,13 +293,13 @@ def _disarm_alarm(armed: bool) -> None:
         signal.signal(signal.SIGALRM, signal.SIG_DFL)
 
 
-def _row(spec: RunSpec, s: dict[str, Any] | None, error: str | None, wall: float) -> dict[str, Any]:
+def _row(spec: RunSpec, s: dict[str, Any] | None, status: str | None, wall: float) -> dict[str, Any]:
     row: dict[str, Any] = {c: None for c in RUN_COLUMNS}
     row.update(instance=spec.instance, engine=spec.engine, method=spec.variant.method, variant=spec.variant.label,
                seed=spec.seed, omega=spec.omega, setting=spec.setting, key=spec.key, wall_s=wall)
     if s is None:
-        row["status"] = error or "error"
-        row["end_reason"] = error
+        row["status"] = status or "error"
+        row["end_reason"] = status
         return row
     occ = s["occupancy"]["occupied_time_avg"]
     params = s["parameters"]
@@ -313,21 +314,20 @@ def _row(spec: RunSpec, s: dict[str, Any] | None, error: str | None, wall: float
         decision_ms_median=s["wall"]["decision_median_ms"], decision_ms_p95=s["wall"]["decision_p95_ms"],
         decision_ms_max=s["wall"]["decision_max_ms"], end_reason=s["end_reason"],
     )
-    row["status"] = _status(s)
+    row["status"] = status
     return row
 
 
 def _rate(spec: RunSpec) -> float:
     if spec.options.rate_per_min is not None:
         return float(spec.options.rate_per_min)
-    return float(_instance(spec.instance).rate_per_min)
+    return float(get_instance(spec.instance).rate_per_min)
 
 
-def _status(s: dict[str, Any]) -> str:
-    reason = str(s["end_reason"])
-    if reason == "interrupted" or reason.startswith("stopped"):
+def _status(s: dict[str, Any], reason: EndReason, stop: StopRule) -> str:
+    if reason.partial:
         return f"{reason} (partial: {s['measured']} measured)"
-    short = [n for n in s["notes"] if n.startswith("stopped short")]
+    short = short_note(stop, s["measured"], reason)
     if short:
         return short[0]
     if s["WS"] is None:
@@ -357,7 +357,7 @@ class SweepStore:
                 p.unlink()
         doc = {"format": FORMAT, "settings": dict(settings), "versions": package_versions(),
                "runs": [s.to_json() for s in specs]}
-        _atomic_write(self.out / "sweep.json", json.dumps(doc, indent=1, default=str) + "\n")
+        atomic_write(self.out / "sweep.json", json.dumps(doc, indent=1, default=str) + "\n")
 
     def _paths(self, key: str) -> tuple[Path, Path]:
         return self.runs / f"{key}.json", self.runs / f"{key}.passengers.csv"
@@ -367,9 +367,9 @@ class SweepStore:
         key = record["spec"]["key"]
         rec_path, pas_path = self._paths(key)
         csv = record.pop("passengers_csv")
-        _atomic_write(pas_path, csv)
+        atomic_write(pas_path, csv)
         record["passengers_sha256"] = hashlib.sha256(csv.encode()).hexdigest()
-        _atomic_write(rec_path, json.dumps(record, indent=1, default=_json_default) + "\n")
+        atomic_write(rec_path, json.dumps(record, indent=1, default=json_default) + "\n")
 
     def load(self, spec: RunSpec) -> dict[str, Any] | None:
         """The finished record of ``spec``, or ``None`` when it is missing, partial or corrupt."""
@@ -444,7 +444,7 @@ def run_sweep(
                     progress.running(_describe_progress(s, t, m))
 
                 rec = execute(s, run_timeout, report)
-                if rec["row"]["end_reason"] == "interrupted":  # SIGINT/SIGTERM reached the simulator: not
+                if rec.get("end_kind") == EndKind.INTERRUPTED.name:  # SIGINT/SIGTERM reached the simulator: not
                     raise KeyboardInterrupt  # a finished run, so it is not saved and --resume redoes it
                 done(rec)
         else:
@@ -461,7 +461,7 @@ def _run_pool(todo: Sequence[RunSpec], workers: int, run_timeout: float | None,
     ctx: BaseContext
     if "forkserver" in mp.get_all_start_methods():
         server = mp.get_context("forkserver")
-        server.set_forkserver_preload(["rsopt.compare", "rsopt.simulator", "instances"])
+        server.set_forkserver_preload(["rsopt.experiment.compare", "rsopt.engines.builtin"])
         ctx = server
     else:
         ctx = mp.get_context("spawn")
@@ -494,7 +494,7 @@ def _run_pool(todo: Sequence[RunSpec], workers: int, run_timeout: float | None,
 
 def _failed_record(spec: RunSpec, why: str) -> dict[str, Any]:
     return {"format": FORMAT, "spec": spec.to_json(), "row": _row(spec, None, why, math.nan), "summary": None,
-            "passengers_csv": ""}
+            "passengers_csv": "", "end_kind": None}
 
 
 def _run_dask(todo: Sequence[RunSpec], scheduler: str, run_timeout: float | None,
@@ -531,8 +531,8 @@ def tables(records: Sequence[dict[str, Any]]) -> tuple[pd.DataFrame, pd.DataFram
 
 def write_tables(store: SweepStore, records: Sequence[dict[str, Any]]) -> tuple[pd.DataFrame, pd.DataFrame]:
     runs, passengers = tables(records)
-    _atomic_write(store.out / "runs.csv", runs.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
-    _atomic_write(store.out / "passengers.csv",
+    atomic_write(store.out / "runs.csv", runs.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
+    atomic_write(store.out / "passengers.csv",
                   passengers.to_csv(index=False, float_format="%.6f", lineterminator="\n"))
     return runs, passengers
 
@@ -669,7 +669,7 @@ def _method_entry(m: Mapping[str, Any], where: str) -> Iterator[Variant]:
 
 
 def _fmt(v: Any) -> str:
-    from rsopt.params import format_value
+    from rsopt.core.params import format_value
 
     return format_value(v)
 
@@ -693,7 +693,7 @@ def sweep(
     Returns the run table and the exit code: 0, or 130 / 143 when SIGINT / SIGTERM stopped the sweep
     (the finished runs are kept and tabulated; ``resume=True`` completes the sweep later).
     """
-    from rsopt.report import report_markdown, write_figures
+    from rsopt.experiment.report import report_markdown, write_figures
 
     specs = experiment.specs()
     for e in {s.engine for s in specs}:
@@ -737,13 +737,13 @@ def sweep(
         if code:
             text += (f"\n**Partial:** the sweep was stopped after {len(done)} of {len(specs)} runs; "
                      "run the same command with `--resume` to finish it.\n")
-        _atomic_write(out / "report.md", text)
+        atomic_write(out / "report.md", text)
     return runs, code
 
 
 def console_table(runs: pd.DataFrame, baseline: str | None) -> str:
     """A compact plain-text summary of every setting (what ``rsopt compare`` prints)."""
-    from rsopt.report import method_table, paired_ratios, ratio_summary
+    from rsopt.experiment.report import method_table, paired_ratios, ratio_summary
 
     mt = method_table(runs)
     rs = ratio_summary(paired_ratios(runs, baseline)) if baseline else pd.DataFrame()

@@ -5,7 +5,7 @@ themselves as entry points in the group ``rsopt.methods``; the core never import
 path. A method's entry point is a factory ``factory(**overrides) -> Policy``: called with no
 arguments it builds the method with its defaults; each keyword names one of its parameters, given
 typed (from TOML) or as text (from the command line), which the factory converts by the parameter's
-declared type (:func:`rsopt.params.configure`) and rejects in one line when unknown. A policy may
+declared type (:func:`rsopt.core.params.configure`) and rejects in one line when unknown. A policy may
 expose its full resolved settings as a mapping ``parameters``; runs record it.
 
 A *variant* is written ``method[:name=value[+name=value...]]``, for example
@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any
 
-from rsopt.errors import InputError
-from rsopt.model import Policy
-from rsopt.params import format_value, plain
+from rsopt.core.errors import InputError
+from rsopt.core.model import Policy
+from rsopt.core.params import format_value, plain
 
 GROUP = "rsopt.methods"
 

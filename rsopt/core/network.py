@@ -18,7 +18,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from rsopt.errors import InputError
+from rsopt.core.errors import InputError
 
 _SNAP = 1e-9  # meters: offsets this close to an edge end are that junction
 

@@ -3,7 +3,7 @@
 The kernel is a heap of ``(time, priority, sequence, entry)``: equal-time events are processed as one
 batch in the fixed order δ, π, γ, β, α, ζ, κ (the priority) and, within a kind, in the order they were
 scheduled (the sequence), so a run is a function of its inputs and seed alone. After each batch the
-policy is handed a read-only :class:`~rsopt.model.StateView` and the batch, and its controls are
+policy is handed a read-only :class:`~rsopt.core.model.StateView` and the batch, and its controls are
 validated and applied.
 
 Vehicles move along shortest paths at their nominal speed times an optional seeded per-edge factor;
@@ -11,7 +11,7 @@ each route's milestones (node arrivals, drop-off points passed, the target) are 
 when the route is set and made stale by bumping the vehicle's route version when it changes.
 
 The simulator records an event log and a decision log; it computes no metrics (see
-:mod:`rsopt.metrics`).
+:mod:`rsopt.core.metrics`).
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ import bisect
 import heapq
 import math
 import time as _time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -28,15 +27,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from rsopt.errors import InputError, PolicyError, RunStopped
-from rsopt.model import (
-    Decision,
+from rsopt.core.errors import InputError
+from rsopt.core.instances import InstanceLike
+from rsopt.core.model import (
     Event,
     EventKind,
     Fleet,
     Objective,
     PassengerView,
-    Plan,
     Policy,
     Requests,
     RunSetup,
@@ -46,97 +44,26 @@ from rsopt.model import (
     VehicleView,
     round_time,
 )
-from rsopt.network import Point, RoadNetwork
-
-EVENT_NAMES = {
-    EventKind.DROPOFF: "dropoff",
-    EventKind.PICKUP: "pickup",
-    EventKind.LEAVE: "leave",
-    EventKind.JOIN: "join",
-    EventKind.REQUEST: "request",
-    EventKind.NODE: "node",
-    EventKind.WAKE: "wake",
-}
-EVENT_COLUMNS = ["time", "event", "vehicle", "passenger", "node", "edge", "offset", "load", "odometer_m"]
-
-
-#: Called after every batch with the simulated time and the number of measured deliveries so far;
-#: it may raise :class:`~rsopt.errors.RunStopped` to end the run early (a wall-time limit) and
-#: serves progress bars. It only observes: it never changes the run.
-Monitor = Callable[[float, int], None]
-
-
-class InvariantError(AssertionError):
-    """A simulation invariant (spec §7) does not hold: a bug, never bad input."""
-
-
-@dataclass(frozen=True)
-class StopRule:
-    """When a run ends and which passengers are measured (A39, A42).
-
-    Parameters
-    ----------
-    end_time
-        Simulated seconds after which no event is processed.
-    deliveries
-        Stop at the ``deliveries``-th drop-off at or after ``warmup``; those passengers are measured.
-    warmup
-        Seconds of simulated time before measurement starts.
-    time_limit
-        A safety bound on simulated time when only ``deliveries`` is given.
-    """
-
-    end_time: float | None = None
-    deliveries: int | None = None
-    warmup: float = 0.0
-    time_limit: float = 24 * 3600.0
-
-    def __post_init__(self) -> None:
-        if self.end_time is None and self.deliveries is None:
-            raise InputError("stop rule: give an end time or a number of deliveries")
-        if self.end_time is not None and not (math.isfinite(self.end_time) and self.end_time > 0):
-            raise InputError(f"stop rule: end time {self.end_time!r} is not a positive number of seconds")
-        if self.deliveries is not None and self.deliveries < 1:
-            raise InputError(f"stop rule: deliveries {self.deliveries!r} is not >= 1")
-        if not (math.isfinite(self.warmup) and self.warmup >= 0):
-            raise InputError(f"stop rule: warm-up {self.warmup!r} is not >= 0 seconds")
-        if self.end_time is not None and self.warmup >= self.end_time:
-            raise InputError(f"stop rule: warm-up {self.warmup} s is not before the end time {self.end_time} s")
-
-    def describe(self) -> str:
-        if self.deliveries is not None:
-            return (f"the first {self.deliveries} passengers delivered at or after the {self.warmup:g} s "
-                    "warm-up, in delivery order")
-        return f"passengers delivered between the {self.warmup:g} s warm-up and the {self.end_time:g} s end"
-
-
-@dataclass
-class RunResult:
-    """What a run recorded: the event log, the decision log, and how it ended."""
-
-    events: pd.DataFrame
-    decisions: pd.DataFrame
-    requests: Requests
-    fleet: Fleet
-    network: RoadNetwork
-    objective: Objective
-    stop: StopRule
-    policy: str
-    seed: int
-    end_reason: str
-    end_time: float
-    measured: tuple[int, ...]
-    notes: tuple[str, ...] = ()
-    wall_s: float = 0.0
-    #: The method's full settings and the engine, filled in by the runner (recorded in summary.json).
-    method_parameters: dict[str, Any] = field(default_factory=dict)
-    engine: str = "builtin"
-
-    @property
-    def passengers(self) -> pd.DataFrame:
-        from rsopt.metrics import passenger_table
-
-        return passenger_table(self)
+from rsopt.core.network import Point, RoadNetwork
+from rsopt.core.records import (
+    EVENT_COLUMNS,
+    EVENT_NAMES,
+    EndKind,
+    EndReason,
+    InvariantError,
+    Monitor,
+    RunResult,
+    StopRule,
+)
+from rsopt.engines.base import RunOptions
+from rsopt.engines.contract import (
+    decision_row,
+    decision_table,
+    measured_by_time,
+    run_loop,
+    short_note,
+    validate_decision,
+)
 
 
 # ------------------------------------------------------------------------------------ internal state
@@ -263,60 +190,46 @@ class Simulator:
             self._push(self.requests.time[i], EventKind.REQUEST, ("request", i))
         self.policy.start(RunSetup(self.net, self.fleet, self.objective, self.dest_known, self.seed))
 
-        try:
-            end_reason = self._loop()
-        except KeyboardInterrupt:  # keep what was simulated: the caller writes a partial run
-            end_reason = "interrupted"
-            notes.append(f"interrupted by the user at t={self._now:g} s: a partial run")
-        except RunStopped as stop:
-            end_reason = f"stopped: {stop.reason}"
-            notes.append(f"stopped at t={self._now:g} s ({stop.reason}): a partial run")
-        if self.stop.deliveries is not None and len(self._measured) < self.stop.deliveries:
-            notes.append(f"stopped short: {len(self._measured)} of {self.stop.deliveries} measured deliveries "
-                         f"({end_reason})")
-        if end_reason == "no more events" and self.stop.end_time is not None:
+        end_reason, stopped = run_loop(self._loop, lambda: self._now)
+        notes += stopped
+        notes += short_note(self.stop, len(self._measured), end_reason)
+        if end_reason.kind is EndKind.NO_MORE_EVENTS and self.stop.end_time is not None:
             self._now = self.stop.end_time
         end_t = self._now
         for v in self.veh:
             pos, odo = self._position(v, end_t)
             self._log.append((end_t, "end", v.id, -1, pos.node, pos.edge, pos.offset, len(v.onboard), odo))
         if self.stop.deliveries is None:
-            self._measured = [
-                int(i) for i in np.flatnonzero(np.isfinite(self.sigma)) if self.sigma[i] >= self.stop.warmup
-            ]
-            self._measured.sort(key=lambda i: (self.sigma[i], i))
+            self._measured = measured_by_time(self.sigma, self.stop.warmup)
         events = pd.DataFrame(self._log, columns=EVENT_COLUMNS)
-        decisions = pd.DataFrame(self._decisions)
-        if decisions.empty:
-            decisions = pd.DataFrame(columns=["epoch", "time", "kind", "n_events", "wall_s"])
         return RunResult(
-            events=events, decisions=decisions, requests=self.requests, fleet=self.fleet, network=self.net,
-            objective=self.objective, stop=self.stop, policy=self.policy.name, seed=self.seed,
+            events=events, decisions=decision_table(self._decisions), requests=self.requests, fleet=self.fleet,
+            network=self.net, objective=self.objective, stop=self.stop, policy=self.policy.name, seed=self.seed,
             end_reason=end_reason, end_time=end_t, measured=tuple(int(i) for i in self._measured),
             notes=tuple(notes), wall_s=_time.perf_counter() - wall0,
         )
 
-    def _loop(self) -> str:
+    def _loop(self) -> EndReason:
         """Process batches until the stop rule ends the run; returns why it ended."""
-        limit = self.stop.end_time if self.stop.end_time is not None else self.stop.time_limit
+        limit = self.stop.limit
         while self._heap:
             t = self._heap[0][0]
             if t > limit:
                 self._now = limit
-                return "end time reached" if self.stop.end_time is not None else "time limit reached"
+                return EndReason.at_limit(self.stop)
             if self.check and t < self._now:
                 raise InvariantError(f"time went backwards: {t} < {self._now}")
             self._now = t
             batch = self._process_batch(t)
             if self.stop.deliveries is not None and len(self._measured) >= self.stop.deliveries:
-                return f"{self.stop.deliveries} measured deliveries"
+                return EndReason(EndKind.DELIVERIES, count=self.stop.deliveries)
             if batch:
                 self._decide(t, batch)
             if self.monitor is not None:
                 self.monitor(t, len(self._measured))
         if len(self.requests) and self.stop.deliveries is not None:
-            return f"no more events after {len(self._measured)} of {self.stop.deliveries} measured deliveries"
-        return "no more events"
+            return EndReason(EndKind.NO_MORE_EVENTS, count=len(self._measured), target=self.stop.deliveries)
+        return EndReason(EndKind.NO_MORE_EVENTS)
 
     def _process_batch(self, t: float) -> list[Event]:
         batch: list[Event] = []
@@ -536,73 +449,20 @@ class Simulator:
         decision = self.policy.decide(view, batch)
         wall = _time.perf_counter() - w0
         if decision is not None:
-            self._apply_decision(t, decision)
-            row: dict[str, Any] = {"epoch": len(self._decisions), "time": t, "kind": decision.kind,
-                                   "n_events": len(batch), "wall_s": wall}
-            row.update(decision.stats)
-            self._decisions.append(row)
+            checked = validate_decision(view, decision, policy=self.policy.name, n_passengers=len(self.pas),
+                                        dest_known=self.dest_known)
+            for j, plan in checked.plans.items():
+                self.veh[j].plan = list(plan)
+            if checked.wake_at is not None:
+                self._wake_token += 1
+                if math.isfinite(checked.wake_at):
+                    self._push(checked.wake_at, EventKind.WAKE, ("wake", self._wake_token))
+            self._decisions.append(decision_row(len(self._decisions), t, decision, len(batch), wall))
         for v in self.veh:  # vehicles whose first stop changed, or that reached theirs, get a new route
             if v.active and (v.plan[0] if v.plan else None) != v.route_stop:
                 self._set_route(v, t)
         if self.check:
             self._check_state(t)
-
-    def _apply_decision(self, t: float, d: Decision) -> None:
-        name = self.policy.name
-        new_plans: dict[int, Plan] = {}
-        for j, plan in d.controls.items():
-            if not isinstance(j, (int, np.integer)) or not (0 <= j < len(self.veh)) or not self.veh[j].active:
-                raise PolicyError(f"policy {name!r}: control for vehicle {j!r}, which is not in service")
-            new_plans[int(j)] = tuple(plan)
-        for j, plan in new_plans.items():
-            self._validate_plan(name, self.veh[j], plan)
-        holder: dict[int, int] = {}
-        for v in self.veh:
-            plan = new_plans.get(v.id, tuple(v.plan)) if v.active else ()
-            for s in plan:
-                if s.kind is StopKind.PICK:
-                    if s.passenger in holder:
-                        raise PolicyError(f"policy {name!r}: vehicles {holder[s.passenger]} and {v.id} "
-                                          f"both plan pick {s.passenger}")
-                    holder[s.passenger] = v.id
-        for j, plan in new_plans.items():
-            self.veh[j].plan = list(plan)
-        if d.wake_at is not None:
-            self._wake_token += 1
-            if math.isfinite(d.wake_at):
-                if not d.wake_at > t:
-                    raise PolicyError(f"policy {name!r}: wake-up at {d.wake_at} is not after now ({t})")
-                self._push(d.wake_at, EventKind.WAKE, ("wake", self._wake_token))
-
-    def _validate_plan(self, name: str, v: _Vehicle, plan: Plan) -> None:
-        load = len(v.onboard)
-        seen: set[Stop] = set()
-        picked: set[int] = set()
-        for s in plan:
-            if not isinstance(s, Stop) or not isinstance(s.kind, StopKind):
-                raise PolicyError(f"policy {name!r}: vehicle {v.id}: {s!r} is not a Stop")
-            i = s.passenger
-            if s in seen:
-                raise PolicyError(f"policy {name!r}: vehicle {v.id}: {s.kind.name.lower()} {i} twice in its plan")
-            seen.add(s)
-            if not (0 <= i < len(self.pas)):
-                raise PolicyError(f"policy {name!r}: vehicle {v.id}: passenger {i} does not exist")
-            if s.kind is StopKind.PICK:
-                if self.pas[i].state != -1:
-                    raise PolicyError(f"policy {name!r}: vehicle {v.id}: pick {i}, who is not waiting")
-                if v.leaving:
-                    raise PolicyError(f"policy {name!r}: vehicle {v.id} is leaving and cannot pick {i}")
-                load += 1
-                picked.add(i)
-                if load > v.capacity:
-                    raise PolicyError(f"policy {name!r}: vehicle {v.id}: pick {i} exceeds capacity {v.capacity}")
-            else:
-                if i in v.onboard:
-                    load -= 1
-                elif i in picked and self.dest_known:
-                    load -= 1
-                else:
-                    raise PolicyError(f"policy {name!r}: vehicle {v.id}: drop {i}, who is not on board")
 
     def _check_state(self, t: float) -> None:
         on = 0
@@ -648,4 +508,15 @@ def simulate(
     ).run()
 
 
-__all__ = ["InvariantError", "Monitor", "RunResult", "Simulator", "StopRule", "simulate"]
+def builtin_engine(
+    instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
+    stop: StopRule, seed: int, opts: RunOptions, monitor: Monitor | None,
+) -> RunResult:
+    """The built-in discrete-event engine (:mod:`rsopt.engines.builtin`)."""
+    return simulate(
+        instance.network, fleet, requests, policy, objective, stop=stop, seed=seed, check=opts.check,
+        speed_factor_sigma=opts.speed_factor_sigma, monitor=monitor,
+    )
+
+
+__all__ = ["Simulator", "builtin_engine", "simulate"]

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 if TYPE_CHECKING:
-    from rsopt.simulator import RunResult
+    from rsopt.core.records import RunResult
 
 PASSENGER_COLUMNS = [
     "passenger", "status", "measured", "vehicle", "request_s", "pickup_s", "dropoff_s", "wait_s", "travel_s",
@@ -114,7 +114,7 @@ def summarize(result: RunResult, passengers: pd.DataFrame | None = None) -> dict
     return {
         "policy": result.policy,
         "seed": result.seed,
-        "end_reason": result.end_reason,
+        "end_reason": str(result.end_reason),
         "end_time_s": result.end_time,
         "measured_rule": result.stop.describe(),
         "requests": int(len(p)),

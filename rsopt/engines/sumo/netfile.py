@@ -1,7 +1,7 @@
 """The SUMO adapter: road networks from SUMO ``.net.xml[.gz]`` files and from OpenStreetMap XML.
 
 sumolib objects never leave this module: a SUMO network is read once into plain arrays and handed to
-:func:`rsopt.network.build_network`, which keeps the largest strongly connected component.
+:func:`rsopt.core.network.build_network`, which keeps the largest strongly connected component.
 
 The graph is junction-level: one edge per SUMO edge, internal (junction) edges dropped, lane-to-lane
 connections (turn restrictions) ignored, as the spec's graph ``G=(N,E)`` has no turns.
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rsopt.errors import InputError
-from rsopt.network import GeoReference, RoadNetwork, build_network
+from rsopt.core.errors import InputError
+from rsopt.core.network import GeoReference, RoadNetwork, build_network
 
 #: netconvert options of the shipped Ann Arbor network (``instances/data/ATTRIBUTION.md``), so a
 #: user's OSM extract becomes a network built the same way.
@@ -97,7 +97,7 @@ def read_sumo_network(
     area: str = "the area",
     min_scc_nodes: int = MIN_SCC_NODES,
 ) -> RoadNetwork:
-    """Read a SUMO network into a :class:`~rsopt.network.RoadNetwork`.
+    """Read a SUMO network into a :class:`~rsopt.core.network.RoadNetwork`.
 
     Parameters
     ----------

@@ -19,8 +19,8 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from rsopt.errors import InputError
-from rsopt.network import Point, RoadNetwork
+from rsopt.core.errors import InputError
+from rsopt.core.network import Point, RoadNetwork
 
 
 class EventKind(IntEnum):

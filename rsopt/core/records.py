@@ -1,0 +1,161 @@
+"""What a run records, whichever engine moved the vehicles: the stop rule, how the run ended, the logs.
+
+Every engine returns a :class:`RunResult` with an event log in :data:`EVENT_COLUMNS`, a decision log and
+an :class:`EndReason`; the run files and the metrics are computed from it by the same code.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import pandas as pd
+
+from rsopt.core.errors import InputError
+from rsopt.core.model import EventKind, Fleet, Objective, Requests
+from rsopt.core.network import RoadNetwork
+
+EVENT_NAMES = {
+    EventKind.DROPOFF: "dropoff",
+    EventKind.PICKUP: "pickup",
+    EventKind.LEAVE: "leave",
+    EventKind.JOIN: "join",
+    EventKind.REQUEST: "request",
+    EventKind.NODE: "node",
+    EventKind.WAKE: "wake",
+}
+EVENT_COLUMNS = ["time", "event", "vehicle", "passenger", "node", "edge", "offset", "load", "odometer_m"]
+#: The columns every decision log has, even an empty one; a policy's ``stats`` add more.
+DECISION_COLUMNS = ["epoch", "time", "kind", "n_events", "wall_s"]
+
+
+#: Called after every batch with the simulated time and the number of measured deliveries so far;
+#: it may raise :class:`~rsopt.core.errors.RunStopped` to end the run early (a wall-time limit) and
+#: serves progress bars. It only observes: it never changes the run.
+Monitor = Callable[[float, int], None]
+
+
+class InvariantError(AssertionError):
+    """A simulation invariant (spec §7) does not hold: a bug, never bad input."""
+
+
+@dataclass(frozen=True)
+class StopRule:
+    """When a run ends and which passengers are measured (A39, A42).
+
+    Parameters
+    ----------
+    end_time
+        Simulated seconds after which no event is processed.
+    deliveries
+        Stop at the ``deliveries``-th drop-off at or after ``warmup``; those passengers are measured.
+    warmup
+        Seconds of simulated time before measurement starts.
+    time_limit
+        A safety bound on simulated time when only ``deliveries`` is given.
+    """
+
+    end_time: float | None = None
+    deliveries: int | None = None
+    warmup: float = 0.0
+    time_limit: float = 24 * 3600.0
+
+    def __post_init__(self) -> None:
+        if self.end_time is None and self.deliveries is None:
+            raise InputError("stop rule: give an end time or a number of deliveries")
+        if self.end_time is not None and not (math.isfinite(self.end_time) and self.end_time > 0):
+            raise InputError(f"stop rule: end time {self.end_time!r} is not a positive number of seconds")
+        if self.deliveries is not None and self.deliveries < 1:
+            raise InputError(f"stop rule: deliveries {self.deliveries!r} is not >= 1")
+        if not (math.isfinite(self.warmup) and self.warmup >= 0):
+            raise InputError(f"stop rule: warm-up {self.warmup!r} is not >= 0 seconds")
+        if self.end_time is not None and self.warmup >= self.end_time:
+            raise InputError(f"stop rule: warm-up {self.warmup} s is not before the end time {self.end_time} s")
+
+    @property
+    def limit(self) -> float:
+        """The simulated time after which nothing is processed: the end time, or the safety bound."""
+        return self.end_time if self.end_time is not None else self.time_limit
+
+    def describe(self) -> str:
+        if self.deliveries is not None:
+            return (f"the first {self.deliveries} passengers delivered at or after the {self.warmup:g} s "
+                    "warm-up, in delivery order")
+        return f"passengers delivered between the {self.warmup:g} s warm-up and the {self.end_time:g} s end"
+
+
+class EndKind(Enum):
+    """Why a run ended."""
+
+    END_TIME = "end time reached"
+    TIME_LIMIT = "time limit reached"
+    DELIVERIES = "measured deliveries"
+    NO_MORE_EVENTS = "no more events"
+    STEP_LIMIT = "step limit reached"
+    INTERRUPTED = "interrupted"
+    STOPPED = "stopped"
+
+
+@dataclass(frozen=True)
+class EndReason:
+    """Why a run ended (:class:`EndKind`), with the numbers or the cause its text names.
+
+    ``str()`` gives the text the run files record, e.g. ``"50 measured deliveries"`` or
+    ``"stopped: wall-time limit of 60 s"``.
+    """
+
+    kind: EndKind
+    #: The measured deliveries reached (DELIVERIES), or so far of how many (NO_MORE_EVENTS).
+    count: int | None = None
+    target: int | None = None
+    #: Why the run was stopped (STOPPED): a wall-time limit, SIGTERM.
+    cause: str = ""
+
+    @property
+    def partial(self) -> bool:
+        """The run was cut short from outside (Ctrl-C, SIGTERM, a wall-time limit): a partial run."""
+        return self.kind in (EndKind.INTERRUPTED, EndKind.STOPPED)
+
+    def __str__(self) -> str:
+        if self.kind is EndKind.DELIVERIES:
+            return f"{self.count} measured deliveries"
+        if self.kind is EndKind.STOPPED:
+            return f"stopped: {self.cause}"
+        if self.kind is EndKind.NO_MORE_EVENTS and self.target is not None:
+            return f"no more events after {self.count} of {self.target} measured deliveries"
+        return self.kind.value
+
+    @staticmethod
+    def at_limit(stop: StopRule) -> EndReason:
+        """The run reached the stop rule's end time, or its safety bound."""
+        return EndReason(EndKind.END_TIME if stop.end_time is not None else EndKind.TIME_LIMIT)
+
+
+@dataclass
+class RunResult:
+    """What a run recorded: the event log, the decision log, and how it ended."""
+
+    events: pd.DataFrame
+    decisions: pd.DataFrame
+    requests: Requests
+    fleet: Fleet
+    network: RoadNetwork
+    objective: Objective
+    stop: StopRule
+    policy: str
+    seed: int
+    end_reason: EndReason
+    end_time: float
+    measured: tuple[int, ...]
+    notes: tuple[str, ...] = ()
+    wall_s: float = 0.0
+    #: The method's full settings and the engine, filled in by the runner (recorded in summary.json).
+    method_parameters: dict[str, Any] = field(default_factory=dict)
+    engine: str = "builtin"
+
+
+__all__ = ["DECISION_COLUMNS", "EVENT_COLUMNS", "EVENT_NAMES", "EndKind", "EndReason", "InvariantError", "Monitor",
+           "RunResult", "StopRule"]

@@ -1,0 +1,143 @@
+"""What an engine is, the options of a run, and the engines by name.
+
+An engine moves the vehicles of one run: the built-in discrete-event kernel
+(:mod:`rsopt.engines.builtin`) or a co-simulation (:mod:`rsopt.engines.sumo`). Engines are entry points
+of the group ``rsopt.engines``; each takes the run's inputs and a policy, enforces the decision
+contract (:mod:`rsopt.engines.contract`) and returns a :class:`~rsopt.core.records.RunResult`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Protocol
+
+from rsopt.core.errors import InputError
+from rsopt.core.instances import InstanceLike
+from rsopt.core.model import Fleet, Objective, Policy, Requests
+from rsopt.core.records import Monitor, RunResult, StopRule
+
+ENGINE_GROUP = "rsopt.engines"
+#: Bounds of the run options: far beyond any experiment of the paper, and small enough that a typo
+#: (``--rate 1e6``) is refused at once instead of running for hours.
+MAX_VEHICLES = 10_000
+MAX_CAPACITY = 100
+MAX_RATE_PER_MIN = 600.0
+MAX_END_TIME_S = 7 * 86400.0
+MAX_DELIVERIES = 1_000_000
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Overrides of an instance's settings; ``None`` keeps the instance's own."""
+
+    vehicles: int | None = None
+    capacity: int | None = None
+    rate_per_min: float | None = None
+    end_time_s: float | None = None
+    deliveries: int | None = None
+    warmup_s: float | None = None
+    speed_factor_sigma: float = 0.0
+    check: bool = False
+    engine: str = "builtin"
+    #: Settings of the engine by name (``--engine-option name=value``), for example the sumo engine's.
+    engine_options: tuple[tuple[str, str], ...] = ()
+
+    def __post_init__(self) -> None:
+        for flag, whole in (("--vehicles", self.vehicles), ("--capacity", self.capacity),
+                            ("--deliveries", self.deliveries)):
+            if whole is not None and (isinstance(whole, bool) or not isinstance(whole, int)):
+                raise InputError(f"{flag} {whole!r} is not a whole number")
+        for flag, value in (("--rate", self.rate_per_min), ("--end-time", self.end_time_s),
+                            ("--warmup", self.warmup_s), ("--speed-factor-sigma", self.speed_factor_sigma)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise InputError(f"{flag} {value!r} is not a number")
+        if not isinstance(self.check, bool):
+            raise InputError(f"check {self.check!r} is not true or false")
+        if self.vehicles is not None and self.vehicles < 1:
+            raise InputError(f"--vehicles {self.vehicles}: an impossible fleet (at least one vehicle is needed)")
+        if self.vehicles is not None and self.vehicles > MAX_VEHICLES:
+            raise InputError(f"--vehicles {self.vehicles} is more than {MAX_VEHICLES} vehicles")
+        if self.capacity is not None and self.capacity < 1:
+            raise InputError(f"--capacity {self.capacity} is not >= 1")
+        if self.capacity is not None and self.capacity > MAX_CAPACITY:
+            raise InputError(f"--capacity {self.capacity} is more than {MAX_CAPACITY} seats per vehicle")
+        if self.rate_per_min is not None and not (math.isfinite(self.rate_per_min) and self.rate_per_min > 0):
+            raise InputError(f"--rate {self.rate_per_min} is not a positive number of requests per minute")
+        if self.rate_per_min is not None and self.rate_per_min > MAX_RATE_PER_MIN:
+            raise InputError(f"--rate {self.rate_per_min:g} is more than {MAX_RATE_PER_MIN:g} requests per minute "
+                             "(the shipped instances have 3-15/min)")
+        if self.end_time_s is not None and not (math.isfinite(self.end_time_s) and self.end_time_s > 0):
+            raise InputError(f"--end-time {self.end_time_s} is not a positive number of seconds")
+        if self.end_time_s is not None and self.end_time_s > MAX_END_TIME_S:
+            raise InputError(f"--end-time {self.end_time_s:g} s is more than {MAX_END_TIME_S:g} s (7 days)")
+        if self.deliveries is not None and self.deliveries < 1:
+            raise InputError(f"--deliveries {self.deliveries} is not >= 1")
+        if self.deliveries is not None and self.deliveries > MAX_DELIVERIES:
+            raise InputError(f"--deliveries {self.deliveries} is more than {MAX_DELIVERIES}")
+        if self.warmup_s is not None and not (math.isfinite(self.warmup_s) and self.warmup_s >= 0):
+            raise InputError(f"--warmup {self.warmup_s} is not a number of seconds >= 0")
+        if self.warmup_s is not None and self.warmup_s > MAX_END_TIME_S:
+            raise InputError(f"--warmup {self.warmup_s:g} s is more than {MAX_END_TIME_S:g} s (7 days)")
+        if self.end_time_s is not None and self.warmup_s is not None and self.warmup_s >= self.end_time_s:
+            raise InputError(f"--warmup {self.warmup_s:g} s is not before --end-time {self.end_time_s:g} s")
+        if not (math.isfinite(self.speed_factor_sigma) and self.speed_factor_sigma >= 0):
+            raise InputError(f"--speed-factor-sigma {self.speed_factor_sigma} is not a number >= 0")
+
+
+def stop_rule(instance: InstanceLike, opts: RunOptions) -> StopRule:
+    """The instance's stop rule with the options' overrides (an explicit end time wins over deliveries)."""
+    warmup = instance.warmup_s if opts.warmup_s is None else opts.warmup_s
+    if opts.warmup_s is None and opts.end_time_s is not None and warmup >= opts.end_time_s:
+        # The instance's warm-up is not shortened behind the user's back: it changes what is measured.
+        raise InputError(f"--end-time {opts.end_time_s:g} s ends within {instance.name}'s {warmup:g} s warm-up: "
+                         f"use a later --end-time or also pass --warmup (e.g. --warmup 0)")
+    if opts.end_time_s is not None or opts.deliveries is not None:
+        return StopRule(end_time=opts.end_time_s, deliveries=opts.deliveries, warmup=warmup)
+    return StopRule(end_time=instance.end_time_s, deliveries=instance.deliveries, warmup=warmup)
+
+
+class Engine(Protocol):
+    """What moves the vehicles: the built-in discrete-event kernel or a co-simulation.
+
+    Engines are entry points of the group ``rsopt.engines``; each takes the run's inputs and the same
+    policy object and returns a :class:`RunResult` built from the same event log, so that the run
+    files and the metrics come from the same code whichever engine moved the vehicles.
+    """
+
+    def __call__(
+        self, instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
+        stop: StopRule, seed: int, opts: RunOptions, monitor: Monitor | None,
+    ) -> RunResult: ...
+
+
+def engine_names() -> list[str]:
+    return sorted({ep.name for ep in entry_points(group=ENGINE_GROUP)})
+
+
+def load_engine(name: str) -> Engine:
+    """The engine called ``name``; an unknown one is an :class:`InputError` listing the known ones."""
+    found = [ep for ep in entry_points(group=ENGINE_GROUP) if ep.name == name]
+    if not found:
+        raise InputError(f"--engine {name!r} is unknown; known: {', '.join(engine_names())}")
+    try:
+        return found[0].load()
+    except ImportError as exc:
+        raise InputError(f"--engine {name!r} cannot be loaded: {exc}") from None
+
+
+def demand_until(instance: InstanceLike, opts: RunOptions) -> float:
+    """How far ahead demand is generated for the stop rule of ``opts``."""
+    stop = stop_rule(instance, opts)
+    # Enough demand for the stop rule: up to the end time; for a delivery target, 4 h after the warm-up
+    # or three times the time the target takes to arrive at the demand's rate, whichever is longer.
+    if stop.end_time is not None:
+        return stop.end_time
+    rate = opts.rate_per_min or instance.rate_per_min
+    need = 3 * 60.0 * (stop.deliveries or 0) / rate if rate > 0 else 0.0
+    return min(stop.time_limit, stop.warmup + max(4 * 3600.0, need))
+
+
+
+__all__ = ["ENGINE_GROUP", "Engine", "RunOptions", "demand_until", "engine_names", "load_engine", "stop_rule"]

@@ -1,0 +1,143 @@
+"""The decision contract every engine enforces, and the end-of-run bookkeeping every engine shares.
+
+A policy answers an epoch with a :class:`~rsopt.core.model.Decision`; before an engine carries it out,
+:func:`validate_decision` checks it against the very :class:`~rsopt.core.model.StateView` the policy
+was given. Both engines call it, so a control that one engine refuses the other refuses too, with the
+same message (``tests/test_contract.py`` runs the same cases through both).
+
+The rules:
+
+- a control names a vehicle in service (in ``state.vehicles``);
+- a plan is a sequence of distinct :class:`~rsopt.core.model.Stop` of existing passengers;
+- ``pick i`` only of a waiting passenger, never by a leaving vehicle, never beyond the capacity
+  (counted along the plan from the vehicle's load);
+- ``drop i`` only of a passenger on board, or picked earlier in the same plan when destinations are
+  known at request time;
+- no passenger is picked in the plans of two vehicles (new plans and the plans kept);
+- a wake-up lies after now (``math.inf`` cancels one, ``None`` keeps the one asked for).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from rsopt.core.errors import PolicyError, RunStopped
+from rsopt.core.model import Decision, Plan, StateView, Stop, StopKind
+from rsopt.core.records import DECISION_COLUMNS, EndKind, EndReason, StopRule
+
+
+@dataclass(frozen=True)
+class Checked:
+    """A decision that passed the contract: the new plans by vehicle, and what it asks of the wake-up."""
+
+    plans: Mapping[int, Plan]
+    #: ``None``: keep the wake-up asked for before; ``math.inf``: cancel it; else the time of the new one.
+    wake_at: float | None
+
+
+def validate_decision(
+    state: StateView, decision: Decision, *, policy: str, n_passengers: int, dest_known: bool = False,
+) -> Checked:
+    """Check ``decision`` against ``state`` (the rules in the module docstring); :class:`PolicyError` if not."""
+    new: dict[int, Plan] = {}
+    for j, plan in decision.controls.items():
+        if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or int(j) not in state.vehicles:
+            raise PolicyError(f"policy {policy!r}: control for vehicle {j!r}, which is not in service")
+        new[int(j)] = tuple(plan)
+    for j, plan in new.items():
+        _check_plan(policy, state, j, plan, n_passengers, dest_known)
+    holder: dict[int, int] = {}
+    for j, v in state.vehicles.items():
+        for s in new.get(j, v.plan):
+            if s.kind is StopKind.PICK:
+                if s.passenger in holder:
+                    raise PolicyError(f"policy {policy!r}: vehicles {holder[s.passenger]} and {j} "
+                                      f"both plan pick {s.passenger}")
+                holder[s.passenger] = j
+    wake = decision.wake_at
+    if wake is not None and math.isfinite(wake) and not wake > state.time:
+        raise PolicyError(f"policy {policy!r}: wake-up at {wake} is not after now ({state.time})")
+    return Checked(new, None if wake is None else float(wake))
+
+
+def _check_plan(policy: str, state: StateView, j: int, plan: Plan, n_passengers: int, dest_known: bool) -> None:
+    v = state.vehicles[j]
+    load = v.load
+    seen: set[Stop] = set()
+    picked: set[int] = set()
+    for s in plan:
+        if not isinstance(s, Stop) or not isinstance(s.kind, StopKind):
+            raise PolicyError(f"policy {policy!r}: vehicle {j}: {s!r} is not a Stop")
+        i = s.passenger
+        if s in seen:
+            raise PolicyError(f"policy {policy!r}: vehicle {j}: {s.kind.name.lower()} {i} twice in its plan")
+        seen.add(s)
+        if not (0 <= i < n_passengers):
+            raise PolicyError(f"policy {policy!r}: vehicle {j}: passenger {i} does not exist")
+        if s.kind is StopKind.PICK:
+            if i not in state.waiting:
+                raise PolicyError(f"policy {policy!r}: vehicle {j}: pick {i}, who is not waiting")
+            if v.leaving:
+                raise PolicyError(f"policy {policy!r}: vehicle {j} is leaving and cannot pick {i}")
+            load += 1
+            picked.add(i)
+            if load > v.capacity:
+                raise PolicyError(f"policy {policy!r}: vehicle {j}: pick {i} exceeds capacity {v.capacity}")
+        elif i in v.onboard or (i in picked and dest_known):
+            load -= 1
+        else:
+            raise PolicyError(f"policy {policy!r}: vehicle {j}: drop {i}, who is not on board")
+
+
+# ---------------------------------------------------------------------------------------- the decision log
+def decision_row(epoch: int, t: float, decision: Decision, n_events: int, wall_s: float) -> dict[str, Any]:
+    """One row of the decision log: the epoch, its time and kind, the batch size, the wall time, the stats."""
+    row: dict[str, Any] = {"epoch": epoch, "time": t, "kind": decision.kind, "n_events": n_events, "wall_s": wall_s}
+    row.update(decision.stats)
+    return row
+
+
+def decision_table(rows: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
+    """The decision log as a table; an empty log still has the standard columns."""
+    table = pd.DataFrame(list(rows))
+    return pd.DataFrame(columns=DECISION_COLUMNS) if table.empty else table
+
+
+# ---------------------------------------------------------------------------------------- the end of a run
+def run_loop(loop: Callable[[], EndReason], clock: Callable[[], float]) -> tuple[EndReason, list[str]]:
+    """Run an engine's step loop; Ctrl-C and :class:`RunStopped` end it as a partial run, with its note.
+
+    ``clock`` gives the simulated time reached, for the note.
+    """
+    try:
+        return loop(), []
+    except KeyboardInterrupt:  # keep what was simulated: the caller writes a partial run
+        return (EndReason(EndKind.INTERRUPTED),
+                [f"interrupted by the user at t={clock():g} s: a partial run"])
+    except RunStopped as stop:
+        return (EndReason(EndKind.STOPPED, cause=stop.reason),
+                [f"stopped at t={clock():g} s ({stop.reason}): a partial run"])
+
+
+def short_note(stop: StopRule, measured: int, reason: EndReason) -> list[str]:
+    """The note of a run that ended before its delivery target, if it did."""
+    if stop.deliveries is not None and measured < stop.deliveries:
+        return [f"stopped short: {measured} of {stop.deliveries} measured deliveries ({reason})"]
+    return []
+
+
+def measured_by_time(sigma: np.ndarray, warmup: float) -> list[int]:
+    """Passengers delivered at or after the warm-up, in delivery order (ties by id): an end-time rule's sample."""
+    out = [int(i) for i in np.flatnonzero(np.isfinite(sigma)) if sigma[i] >= warmup]
+    out.sort(key=lambda i: (sigma[i], i))
+    return out
+
+
+__all__ = ["Checked", "decision_row", "decision_table", "measured_by_time", "run_loop", "short_note",
+           "validate_decision"]

@@ -1,0 +1,103 @@
+"""One run of one method on one instance, and the files it leaves: the library behind ``rsopt run``."""
+
+from __future__ import annotations
+
+import json
+import platform
+from collections.abc import Mapping
+from dataclasses import replace
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from rsopt.core.instances import InstanceLike
+from rsopt.core.methods import make_policy, policy_parameters
+from rsopt.core.metrics import passenger_table, summarize
+from rsopt.core.model import Objective
+from rsopt.core.records import Monitor, RunResult
+from rsopt.engines.base import RunOptions, demand_until, load_engine, stop_rule
+from rsopt.experiment.files import atomic_write, json_default, prepare_out
+
+VERSIONED = ("rsopt", "numpy", "scipy", "pandas", "networkx", "cvxpy", "highspy", "sumolib", "eclipse-sumo")
+
+
+def run(
+    instance: InstanceLike, method: str, *, seed: int, objective: Objective, opts: RunOptions | None = None,
+    overrides: Mapping[str, Any] | None = None, monitor: Monitor | None = None,
+) -> RunResult:
+    """Simulate ``method`` (its parameters changed by ``overrides``) on ``instance``.
+
+    The same arguments give the same passenger outcomes. ``monitor`` observes the run after every
+    batch of events (progress, a wall-time limit); it never changes it.
+    """
+    opts = opts or RunOptions()
+    stop = stop_rule(instance, opts)
+    engine = load_engine(opts.engine)
+    policy = make_policy(method, overrides)
+    fleet = instance.make_fleet(seed, vehicles=opts.vehicles, capacity=opts.capacity)
+    requests = instance.make_requests(seed, rate_per_min=opts.rate_per_min, until_s=demand_until(instance, opts))
+    result = engine(instance, fleet, requests, policy, objective, stop=stop, seed=seed, opts=opts, monitor=monitor)
+    return replace(result, method_parameters=policy_parameters(policy), engine=opts.engine)
+
+
+def package_versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in VERSIONED:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def write_run(
+    out: Path, result: RunResult, *, instance: InstanceLike, method: str, objective: Objective,
+    opts: RunOptions, write_events: bool = False,
+) -> dict[str, Any]:
+    """Write ``passengers.csv``, ``decisions.csv`` and ``summary.json`` (and ``events.csv``) to ``out``.
+
+    Returns the summary. Wall-clock numbers are only in ``decisions.csv``'s ``wall_s`` column and the
+    summary's ``"wall"`` object; everything else is a function of the inputs and the seed.
+    """
+    prepare_out(out)
+    passengers = passenger_table(result)
+    summary = summarize(result, passengers)
+    summary["parameters"] = {
+        "instance": instance.name,
+        "method": method,
+        "seed": result.seed,
+        "omega": objective.omega,
+        "W_max_s": objective.w_max,
+        "Y_max_s": objective.y_max,
+        "T_s": objective.horizon_T,
+        "vehicles": len(result.fleet),
+        "capacity": sorted({int(c) for c in result.fleet.capacity}),
+        "speed_mps": sorted({float(s) for s in result.fleet.speed}),
+        "requests_generated": len(result.requests),
+        "demand_source": result.requests.source,
+        "stop": {"end_time_s": result.stop.end_time, "deliveries": result.stop.deliveries,
+                 "warmup_s": result.stop.warmup},
+        "speed_factor_sigma": opts.speed_factor_sigma,
+        "check": opts.check,
+        "engine": result.engine,
+        "method_parameters": result.method_parameters,
+    }
+    summary["instance"] = instance.summary()
+    summary["versions"] = package_versions()
+    atomic_write(out / "passengers.csv", passengers.to_csv(index=False, float_format="%.6f", lineterminator="\n"))
+    atomic_write(out / "decisions.csv", _decisions_csv(result.decisions))
+    if write_events:
+        atomic_write(out / "events.csv", result.events.to_csv(index=False, float_format="%.6f",
+                                                              lineterminator="\n"))
+    else:  # an events.csv of an earlier run in this folder would not belong to this one
+        (out / "events.csv").unlink(missing_ok=True)
+    atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=json_default) + "\n")
+    return summary
+
+
+def _decisions_csv(d: pd.DataFrame) -> str:
+    return d.to_csv(index=False, float_format="%.9g", lineterminator="\n")
+
+
