@@ -72,7 +72,8 @@ class MatchReport:
         """
         n = self.observed_rows
         if n < 2 or self.observed_span_s <= 0:
-            raise InputError(f"trips {self.source}: fewer than two distinct pickup times, no rate to measure")
+            raise InputError(f"trips {self.source}: fewer than two distinct pickup times, no rate to measure "
+                             "(pass --rate to resample the trips' pairs at a rate of your choice)")
         return self.kept * (n - 1) / n / (self.observed_span_s / 60.0)
 
     def as_dict(self) -> dict[str, object]:
@@ -283,20 +284,50 @@ def read_tlc(path: str | Path) -> pd.DataFrame:
     """The columns of a TLC yellow-taxi CSV (``.csv`` or ``.csv.gz``) that matching needs, as read."""
     path = Path(path)
     if not path.is_file():
-        what = "a folder, not a file" if path.is_dir() else "no such file"
+        if path.is_dir():
+            what = "a folder, not a file"
+        elif path.exists():  # it is read twice (header, then rows): a pipe or a device cannot be
+            what = "not a regular file (a pipe or a device): save the trips to a file first"
+        else:
+            what = "no such file"
         raise InputError(f"trips file {str(path)!r}: {what}")
     try:
         head = pd.read_csv(path, nrows=0)
+        sep = _separator(head)
+        if sep != ",":
+            head = pd.read_csv(path, nrows=0, sep=sep)
     except Exception as exc:  # pandas raises many types (ParserError, UnicodeDecodeError, BadGzipFile, ...)
         raise InputError(f"trips file {str(path)!r}: not a readable CSV ({_short(exc)})") from None
     missing = [c for c in COLUMNS if c not in head.columns]
     if missing:
         raise InputError(f"trips file {str(path)!r}: missing column(s) {', '.join(missing)}")
     try:
-        df = pd.read_csv(path, usecols=list(COLUMNS), dtype={c: "string" for c in COLUMNS})
+        df = pd.read_csv(path, usecols=list(COLUMNS), dtype={c: "string" for c in COLUMNS}, sep=sep)
     except Exception as exc:
         raise InputError(f"trips file {str(path)!r}: not a readable CSV ({_short(exc)})") from None
     return df
+
+
+def _separator(head: pd.DataFrame) -> str:
+    """The field separator: ``,`` unless the header read with commas is one column split by ``;`` or a tab."""
+    if len(head.columns) == 1:
+        name = str(head.columns[0])
+        for sep in (";", "\t", "|"):
+            if any(c in name.split(sep) for c in COLUMNS):
+                return sep
+    return ","
+
+
+def _parse_times(text: pd.Series) -> pd.Series:
+    """TLC timestamps ``YYYY-MM-DD HH:MM:SS``; ISO 8601's ``T`` between date and time is read too."""
+    return pd.to_datetime(text.str.replace("T", " ", n=1, regex=False), format=TIME_FORMAT, errors="coerce")
+
+
+#: What a user can do when most rows were dropped for a reason, added to the error.
+_HINTS = {
+    DROP_REASONS[0]: "; expected YYYY-MM-DD HH:MM:SS (e.g. 2016-01-29 09:18:19) in every row",
+    DROP_REASONS[2]: "; expected finite decimal degrees (e.g. -73.99, 40.75) in every row",
+}
 
 
 def _short(exc: BaseException) -> str:
@@ -349,8 +380,8 @@ def match_trips(
     path = Path(path)
     df = read_tlc(path)
     n = len(df)
-    pickup = pd.to_datetime(df[PICKUP_TIME], format=TIME_FORMAT, errors="coerce")
-    dropoff = pd.to_datetime(df[DROPOFF_TIME], format=TIME_FORMAT, errors="coerce")
+    pickup = _parse_times(df[PICKUP_TIME])
+    dropoff = _parse_times(df[DROPOFF_TIME])
     coords = np.column_stack([pd.to_numeric(df[c], errors="coerce").to_numpy(dtype=np.float64) for c in COORDS])
 
     alive = np.ones(n, dtype=bool)
@@ -374,7 +405,7 @@ def match_trips(
     observed = pu[alive]
     span = float((observed.max() - observed.min()) / np.timedelta64(1, "s")) if len(observed) else 0.0
     n_observed = int(alive.sum())
-    drop(DROP_REASONS[2], np.isnan(coords).any(axis=1))
+    drop(DROP_REASONS[2], ~np.isfinite(coords).all(axis=1))
     drop(DROP_REASONS[3], (coords == 0).any(axis=1))
     with np.errstate(invalid="ignore"):
         drop(DROP_REASONS[4], ~(do > pu))
@@ -423,7 +454,7 @@ def match_trips(
         worst = max(counts, key=lambda c: c[1])
         raise InputError(
             f"trips file {str(path)!r}: no trip could be matched to network {network.name!r} "
-            f"({n} rows; most dropped: {worst[0]}, {worst[1]})"
+            f"({n} rows; most dropped: {worst[0]}, {worst[1]}{_HINTS.get(worst[0], '')})"
         )
     return TlcTrips(
         pickup_time=pu[keep], dropoff_time=do[keep],

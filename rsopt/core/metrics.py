@@ -48,7 +48,13 @@ def passenger_table(result: RunResult) -> pd.DataFrame:
         travel = t_drop - t_pick
         rows.append((int(i), status, i in measured, vehicle, float(t_req), t_pick, t_drop, t_pick - t_req,
                      travel, direct, travel / direct if direct > 0 else math.nan))
-    return pd.DataFrame(rows, columns=PASSENGER_COLUMNS)
+    table = pd.DataFrame(rows, columns=PASSENGER_COLUMNS)
+    # A run with no request is a run too: its empty table keeps the column types (``measured`` a mask).
+    return table.astype(_PASSENGER_DTYPES) if table.empty else table
+
+
+_PASSENGER_DTYPES = {"passenger": np.int64, "status": object, "measured": bool, "vehicle": np.int64,
+                     **{c: np.float64 for c in PASSENGER_COLUMNS[4:]}}
 
 
 def _stats_min(x: np.ndarray) -> dict[str, float | None]:
