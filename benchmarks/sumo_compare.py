@@ -17,7 +17,7 @@ import instances
 from rsopt.core.metrics import passenger_table, summarize
 from rsopt.core.model import Objective
 from rsopt.engines.base import RunOptions, demand_until
-from rsopt.engines.sumo.engine import solo_ride_times
+from rsopt.engines.sumo.solo import solo_ride_times
 from rsopt.experiment.runner import run
 
 

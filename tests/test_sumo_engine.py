@@ -16,12 +16,22 @@ from rsopt.core.errors import InputError
 from rsopt.core.metrics import PASSENGER_COLUMNS, passenger_table, summarize
 from rsopt.core.model import Decision, Event, Fleet, Objective, Requests, RunSetup, StateView
 from rsopt.core.network import RoadNetwork, grid_network
-from rsopt.core.records import RunResult
+from rsopt.core.records import EVENT_COLUMNS, RunResult, StopRule
 from rsopt.engines.base import RunOptions
+from rsopt.engines.sumo import (
+    SumoNetwork,
+    SumoSettings,
+    parse_tripinfo,
+    peer_events,
+    sumo_engine,
+    sumo_network,
+    write_network,
+    write_routes,
+)
+from rsopt.engines.sumo.session import sumo_command, sumo_module
 from rsopt.experiment.runner import run
 
 libsumo = pytest.importorskip("libsumo")
-sumo_engine = pytest.importorskip("rsopt.engines.sumo.engine")
 
 DATA = Path(__file__).resolve().parent / "data" / "sumo"
 GRID = grid_network(4, 4, 150.0, name="grid-4")
@@ -98,17 +108,17 @@ def run_small(method: str, **engine_options: Any) -> RunResult:
 @pytest.fixture(scope="module")
 def toy_inputs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Path]:
     folder = tmp_path_factory.mktemp("sumo-pin")
-    sn = sumo_engine.sumo_network(GRID, None, folder, turns=False)
+    sn = sumo_network(GRID, None, folder, turns=False)
     scen = SmallScenario()
     fleet = scen.make_fleet(1, vehicles=2)
     req = scen.make_requests(1).head(2)
     routes = folder / "routes.rou.xml"
-    sumo_engine.write_routes(routes, sn, fleet, req, sumo_engine.SumoSettings())
+    write_routes(routes, sn, fleet, req, SumoSettings())
     return sn, routes
 
 
 def _start_toy(sn: Any, routes: Path, folder: Path) -> dict[str, str]:
-    cmd = sumo_engine.sumo_command(sn, routes, folder, sumo_engine.SumoSettings(), seed=1, end_s=600)
+    cmd = sumo_command(sn, routes, folder, SumoSettings(), seed=1, end_s=600)
     libsumo.start(cmd)
     res: dict[str, str] = {}
     while len(res) < 2:
@@ -221,10 +231,10 @@ def test_failed_run_closes_sumo_and_the_next_run_works() -> None:
     """A policy error propagates, libsumo is closed in a finally, and a new run in the process works."""
     scen = SmallScenario()
     opts = RunOptions(engine="sumo")
-    stop = sumo_engine.StopRule(end_time=600.0)
+    stop = StopRule(end_time=600.0)
     with pytest.raises(RuntimeError, match="controller bug"):
-        sumo_engine.sumo_engine(scen, scen.make_fleet(1), scen.make_requests(1), Exploding(), Objective(),
-                                stop=stop, seed=1, opts=opts, monitor=None)
+        sumo_engine(scen, scen.make_fleet(1), scen.make_requests(1), Exploding(), Objective(),
+                    stop=stop, seed=1, opts=opts, monitor=None)
     r = run_small("nearest")
     assert (passenger_table(r)["status"] == "delivered").all()
 
@@ -247,7 +257,7 @@ def test_bad_settings_are_one_line_errors() -> None:
 # ------------------------------------------------------------------------------------------ the peers' parser
 def test_parse_tripinfo_hand_made() -> None:
     """Persons' request, pickup, drop-off and vehicle come from personinfo/ride; -1 is missing."""
-    table, lengths = sumo_engine.parse_tripinfo(DATA / "tripinfo_small.xml")
+    table, lengths = parse_tripinfo(DATA / "tripinfo_small.xml")
     t = table.set_index("person")
     assert list(t.index) == ["p0", "p1", "p2", "p3", "p4", "p5"]
     assert t.loc["p0", "vehicle"] == "t0" and t.loc["p0", "pickup_s"] == 50 and t.loc["p0", "dropoff_s"] == 160
@@ -260,17 +270,17 @@ def test_parse_tripinfo_hand_made() -> None:
 
 def test_peer_events_from_hand_made_tripinfo() -> None:
     """The parsed file becomes an event log the metrics read: loads, statuses, waits."""
-    table, _ = sumo_engine.parse_tripinfo(DATA / "tripinfo_small.xml")
+    table, _ = parse_tripinfo(DATA / "tripinfo_small.xml")
     net = GRID
     pts = tuple(net.edge_point(0, 10.0 + k) for k in range(6))
     req = Requests(np.array([10.0, 20.0, 30.0, 40.0, 150.0, 155.0]), pts, pts)
     fleet = Fleet(np.array([2, 2]), np.array([10.0, 10.0]), (pts[0], pts[1]))
-    ev = sumo_engine.peer_events(table, req, fleet, [1.0, 1.0], {}, [1500.0, 1800.5], 300.0)
-    assert list(ev.columns) == list(sumo_engine.EVENT_COLUMNS)
+    ev = peer_events(table, req, fleet, [1.0, 1.0], {}, [1500.0, 1800.5], 300.0)
+    assert list(ev.columns) == list(EVENT_COLUMNS)
     shared = ev[(ev["vehicle"] == 0) & ev["event"].isin(["pickup", "dropoff"])]
     assert list(shared["load"]) == [1, 2, 1, 0]
     res = RunResult(events=ev, decisions=pd.DataFrame(), requests=req, fleet=fleet, network=net,
-                    objective=Objective(), stop=sumo_engine.StopRule(end_time=300.0), policy="peer", seed=0,
+                    objective=Objective(), stop=StopRule(end_time=300.0), policy="peer", seed=0,
                     end_reason="end", end_time=300.0, measured=(0, 1, 2, 5))
     p = passenger_table(res).set_index("passenger")
     assert list(p["status"]) == ["delivered", "delivered", "delivered", "onboard", "waiting", "delivered"]
@@ -337,9 +347,8 @@ class Switcher:
 def test_pickups_switched_between_taxis_are_released() -> None:
     """Pickups taken from a taxi under way (to another taxi or to none) are released; all are served."""
     scen = SmallScenario()
-    r = sumo_engine.sumo_engine(scen, scen.make_fleet(1), scen.make_requests(1), Switcher(), Objective(),
-                                stop=sumo_engine.StopRule(end_time=1500.0), seed=1,
-                                opts=RunOptions(engine="sumo", check=True), monitor=None)
+    r = sumo_engine(scen, scen.make_fleet(1), scen.make_requests(1), Switcher(), Objective(),
+                    stop=StopRule(end_time=1500.0), seed=1, opts=RunOptions(engine="sumo", check=True), monitor=None)
     check_invariants(r)
     assert (passenger_table(r)["status"] == "delivered").all()
     note = next(n for n in r.notes if "pickups released" in n)
@@ -362,9 +371,9 @@ def _restricted_grid(folder: Path) -> Path:
     """GRID as a SUMO file with the turn 1to5 -> 5to6 deleted."""
     import subprocess
 
-    from rsopt.engines.sumo.netfile import sumo_env, sumo_home
+    from rsopt.engines.sumo.tools import sumo_env, sumo_home
 
-    plain = sumo_engine.write_network(GRID, None, folder)
+    plain = write_network(GRID, None, folder)
     (folder / "no-turn.con.xml").write_text('<connections><delete from="1to5" to="5to6"/></connections>')
     out = folder / "restricted.net.xml"
     subprocess.run([str(sumo_home() / "bin" / "netconvert"), "-s", str(plain), "-x", str(folder / "no-turn.con.xml"),
@@ -405,8 +414,7 @@ def test_midtown_connection_scc_is_473_edges() -> None:
 
 def test_gui_command_uses_sumo_gui(tmp_path: Path) -> None:
     """``gui=true`` starts sumo-gui (through TraCI) playing at once and closing at the end (not run here)."""
-    sn = sumo_engine.SumoNetwork(tmp_path / "n.net.xml", GRID, False, {})
-    cmd = sumo_engine.sumo_command(sn, tmp_path / "r.rou.xml", tmp_path, sumo_engine.SumoSettings(gui=True),
-                                   seed=1, end_s=100)
+    sn = SumoNetwork(tmp_path / "n.net.xml", GRID, False, {})
+    cmd = sumo_command(sn, tmp_path / "r.rou.xml", tmp_path, SumoSettings(gui=True), seed=1, end_s=100)
     assert cmd[0] == "sumo-gui" and "--start" in cmd and "--quit-on-end" in cmd
-    assert sumo_engine._sumo_module(True).__name__ == "traci"
+    assert sumo_module(True).__name__ == "traci"

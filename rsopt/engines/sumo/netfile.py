@@ -9,9 +9,6 @@ connections (turn restrictions) ignored, as the spec's graph ``G=(N,E)`` has no 
 
 from __future__ import annotations
 
-import importlib.util
-import os
-import subprocess
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -20,6 +17,7 @@ import numpy as np
 
 from rsopt.core.errors import InputError
 from rsopt.core.network import GeoReference, RoadNetwork, build_network
+from rsopt.engines.sumo.tools import first_line, netconvert
 
 #: netconvert options of the shipped Ann Arbor network (``instances/data/ATTRIBUTION.md``), so a
 #: user's OSM extract becomes a network built the same way.
@@ -53,39 +51,11 @@ def _has_suffix(path: Path, suffixes: tuple[str, ...]) -> bool:
     return any(name.endswith(s) for s in suffixes)
 
 
-def sumo_home() -> Path:
-    """The ``sumo`` package's directory (what ``sumo.SUMO_HOME`` holds).
-
-    Found without importing ``sumo``, whose import rewrites ``os.environ`` (SUMO_HOME, PROJ_LIB) for
-    the whole process.
-    """
-    spec = importlib.util.find_spec("sumo")
-    if spec is None or spec.origin is None:
-        raise InputError("netconvert: the eclipse-sumo package is not installed (pip install eclipse-sumo)")
-    return Path(spec.origin).parent
-
-
-def sumo_env() -> dict[str, str]:
-    """Environment for SUMO tools: SUMO_HOME, and PROJ_LIB on the package's own proj data."""
-    home = sumo_home()
-    env = dict(os.environ)
-    env["SUMO_HOME"] = str(home)
-    env["PROJ_LIB"] = env["PROJ_DATA"] = str(home / "data" / "proj")
-    return env
-
-
-def _first_line(text: str) -> str:
-    for line in text.splitlines():
-        if line.strip():
-            return line.strip()[:200]
-    return ""
-
-
 def _read_error(exc: Exception) -> str:
     """What sumolib's reader choked on, in words (a KeyError is an attribute sumolib needs and did not find)."""
     if isinstance(exc, KeyError) and exc.args:
         return f"missing attribute {exc.args[0]!r}"
-    return _first_line(str(exc)) or type(exc).__name__
+    return first_line(str(exc)) or type(exc).__name__
 
 
 def read_sumo_network(
@@ -202,18 +172,8 @@ def convert_osm(osm_path: str | Path, out_path: str | Path, *, timeout_s: float 
     osm_path, out_path = Path(osm_path), Path(out_path)
     if not osm_path.is_file():
         raise InputError(f"OSM file {str(osm_path)!r}: no such file")
-    exe = sumo_home() / "bin" / "netconvert"
-    cmd = [str(exe), "--osm-files", str(osm_path), "-o", str(out_path), *NETCONVERT_OPTIONS]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=sumo_env(), timeout=timeout_s,
-                              check=False)
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        raise InputError(f"OSM file {str(osm_path)!r}: netconvert could not run ({exc})") from None
-    if proc.returncode != 0 or not out_path.is_file():
-        errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("Error")]
-        detail = _first_line(errors[0] if errors else proc.stderr) or f"exit code {proc.returncode}"
-        raise InputError(f"OSM file {str(osm_path)!r}: netconvert failed ({detail})")
-    return out_path
+    return netconvert(["--osm-files", str(osm_path), "-o", str(out_path), *NETCONVERT_OPTIONS], out_path,
+                      what=f"OSM file {str(osm_path)!r}", timeout_s=timeout_s)
 
 
 def read_osm_network(path: str | Path, *, name: str | None = None, **kwargs: object) -> RoadNetwork:

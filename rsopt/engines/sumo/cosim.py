@@ -1,0 +1,518 @@
+"""The co-simulation: a policy of the model dispatches SUMO's taxis (``--device.taxi.dispatch-algorithm traci``).
+
+:class:`CoSimulation` turns what SUMO reports at each step into the model's events, calls the policy
+at the same kinds of epochs as the built-in engine, and carries its plans out with
+``vehicle.dispatchTaxi``:
+
+======================  ==========================================================================
+model event             what SUMO reports
+======================  ==========================================================================
+α request               a new taxi reservation (``person.getTaxiReservations(1)``)
+π pickup / δ drop-off   a person enters / leaves a taxi (``vehicle.getPersonIDList``)
+β join                  the taxi is in the simulation after its depart step
+ζ node arrival          a taxi leaves a normal edge (for policies with node-arrival epochs)
+κ wake-up               the first step at or after the time the policy asked for
+======================  ==========================================================================
+
+SUMO's re-dispatch rules (pinned in ``tests/test_sumo_engine.py``): a list that mentions every
+current customer of a taxi (waiting ones twice, riders once) replaces its stops; a list that names
+none of them is *appended* to the old stops, one that names some but not all is refused, and a
+second taxi dispatched to a customer of another serves it too. A pickup taken away from a taxi is
+therefore released first by giving the person its ride again (``person.appendStage`` +
+``removeStage``), which cancels the old reservation, clears the taxi's stops for it and opens a new
+reservation.
+
+Riders on board are always in a taxi's list (SUMO must know where to drop them): the drops of a
+vehicle's plan come first in plan order; riders whose destination lies on the planned route to the
+plan's first stop are dropped on the way (A32, as in the built-in engine); the others are dropped
+after the plan, nearest first. An empty plan with riders on board therefore keeps driving them home.
+
+Commands SUMO refuses (``TraCIException``) are counted, and the counts end the run's notes.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Mapping
+from pathlib import Path
+from types import MappingProxyType, ModuleType
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from rsopt.core.model import (
+    Event,
+    EventKind,
+    Fleet,
+    Objective,
+    PassengerView,
+    Policy,
+    Requests,
+    RunSetup,
+    StateView,
+    Stop,
+    StopKind,
+    VehicleView,
+)
+from rsopt.core.network import Point, node_point
+from rsopt.core.records import EVENT_COLUMNS, EVENT_NAMES, EndKind, EndReason, Monitor, RunResult, StopRule
+from rsopt.engines.contract import (
+    Checked,
+    decision_row,
+    decision_table,
+    measured_by_time,
+    short_note,
+    validate_decision,
+)
+from rsopt.engines.sumo.network import SumoNetwork
+from rsopt.engines.sumo.settings import SumoSettings
+from rsopt.engines.sumo.steps import run_steps
+
+#: Consecutive steps a dispatch whose stops SUMO could not all place is tried again.
+MAX_RETRIES = 60
+
+
+class CoSimulation:
+    """One co-simulation run; all mutable state of the run lives here."""
+
+    def __init__(
+        self, sim: ModuleType, sn: SumoNetwork, fleet: Fleet, requests: Requests, policy: Policy,
+        objective: Objective, stop: StopRule, seed: int, settings: SumoSettings, monitor: Monitor | None,
+        check: bool,
+    ) -> None:
+        self.sim, self.sn, self.net = sim, sn, sn.network
+        self.fleet, self.requests, self.policy, self.objective = fleet, requests, policy, objective
+        self.stop, self.seed, self.settings, self.monitor, self.check = stop, seed, settings, monitor, check
+        n, m = len(fleet), len(requests)
+        self.log: list[tuple[Any, ...]] = []
+        self.decisions: list[dict[str, Any]] = []
+        self.active = [False] * n
+        self.plan: list[list[Stop]] = [[] for _ in range(n)]
+        self.onboard: list[list[int]] = [[] for _ in range(n)]
+        self.customers: list[set[int]] = [set() for _ in range(n)]  # SUMO's: assigned and on board
+        self.sent: list[list[tuple[int, StopKind]]] = [[] for _ in range(n)]  # the remaining dispatched list
+        self.last_edge = [-1] * n
+        self.last_road = [""] * n
+        self.pos: list[Point] = list(fleet.start)
+        self.odo = [0.0] * n
+        self.state = np.full(m, -2, dtype=np.int64)  # -2 unseen, -1 waiting, j in taxi j, -3 delivered
+        self.res_id: dict[int, str] = {}
+        self.rho = np.full(m, np.nan)
+        self.sigma = np.full(m, np.nan)
+        self.waiting: dict[int, PassengerView] = {}
+        self.riding: dict[int, PassengerView] = {}
+        self.measured: list[int] = []
+        self.wake_at: float | None = None
+        self.now = 0.0
+        self.predicted: dict[tuple[StopKind, int], tuple[float, float]] = {}
+        self.errors: dict[StopKind, list[tuple[float, float, float]]] = {StopKind.PICK: [], StopKind.DROP: []}
+        self.teleports = 0
+        self.dispatch_failures = 0
+        self.park_failures = 0
+        self.n_dispatch = self.n_release = self.n_park = 0
+        self.unplaced = 0
+        self.retry: dict[int, int] = {}  # taxi -> consecutive dispatches that left a stop unplaced
+        self.vanished: list[tuple[float, int]] = []
+        self.failure_notes: list[str] = []
+        self.reroute_failures = 0  # changeTarget refused: the taxi kept its route
+        self.edge_index = {eid: e for e, eid in enumerate(self.net.edge_ids)}
+        self._batch: list[Event] = []  # this step's events, observed before the stop rule, acted on after
+        #: A refused command (libsumo's or traci's: the session's module decides which).
+        self.refused: type[Exception] = sim.TraCIException
+
+    # -------------------------------------------------------------------------------- observation
+    def _position(self, j: int) -> Point:
+        v = self.sim.vehicle
+        tid = f"t{j}"
+        road = v.getRoadID(tid)
+        if not road:
+            return self.pos[j]
+        e = self.edge_index.get(road)
+        if e is not None:
+            length = float(self.net.edge_length[e])
+            at = float(v.getLanePosition(tid)) / self.sn.scale.get(e, 1.0)
+            return self.net.edge_point(e, min(max(at, 0.0), length))
+        if self.sn.turns:
+            c = self.sn.via.get(v.getLaneID(tid))
+            if c is not None:
+                ci = self.edge_index[c]
+                length = float(self.net.edge_length[ci])
+                return self.net.edge_point(ci, min(max(float(v.getLanePosition(tid)), 0.0), length))
+        if self.last_edge[j] >= 0:
+            return node_point(self.sn.head_node(self.last_edge[j]))
+        return self.pos[j]
+
+    def _row(self, t: float, kind: str, j: int, i: int, p: Point | None) -> None:
+        if p is None:
+            p = self.pos[j] if j >= 0 else Point(-1, -1, math.nan)
+        load = len(self.onboard[j]) if j >= 0 else -1
+        odo = self.odo[j] if j >= 0 else math.nan
+        self.log.append((t, kind, j, i, p.node, p.edge, p.offset, load, odo))
+
+    def _observe(self, t: float, vehicles_present: set[str]) -> list[Event]:
+        sim, batch = self.sim, []
+        for j in range(len(self.fleet)):
+            tid = f"t{j}"
+            if tid not in vehicles_present:
+                if self.active[j]:  # SUMO removed it (an error of its own): out of service from now on
+                    self.active[j] = False
+                    self.plan[j], self.sent[j], self.customers[j] = [], [], set()
+                    self.retry.pop(j, None)
+                    self.vanished.append((t, j))
+                continue
+            self.pos[j] = self._position(j)
+            self.odo[j] = float(sim.vehicle.getDistance(tid))
+            if not self.active[j]:
+                self.active[j] = True
+                batch.append(Event(t, EventKind.JOIN, j))
+                self._row(t, EVENT_NAMES[EventKind.JOIN], j, -1, None)
+            road = sim.vehicle.getRoadID(tid)
+            if road and road != self.last_road[j]:  # "" while parked off the lane at a stop
+                prev = self.edge_index.get(self.last_road[j])
+                if prev is not None and self.policy.node_arrival_epochs:
+                    node = self.sn.head_node(prev)
+                    batch.append(Event(t, EventKind.NODE, j, -1, node))
+                    self._row(t, EVENT_NAMES[EventKind.NODE], j, -1, node_point(node))
+                if road in self.edge_index and "->" not in road:
+                    self.last_edge[j] = self.edge_index[road]
+                self.last_road[j] = road
+            now_in = sorted(int(pid[1:]) for pid in sim.vehicle.getPersonIDList(tid))
+            for i in [k for k in self.onboard[j] if k not in now_in]:
+                batch.append(self._dropoff(t, j, i))
+            for i in [k for k in now_in if k not in self.onboard[j]]:
+                batch.append(self._pickup(t, j, i))
+        for r in sim.person.getTaxiReservations(1):
+            i = int(r.persons[0][1:])
+            self.res_id[i] = r.id
+            if self.state[i] == -2:
+                self.state[i] = -1
+                self.waiting[i] = PassengerView(i, float(self.requests.time[i]), self.requests.origin[i], None)
+                batch.append(Event(t, EventKind.REQUEST, -1, i, self.requests.origin[i].node))
+                self._row(float(self.requests.time[i]), EVENT_NAMES[EventKind.REQUEST], -1, i,
+                          self.requests.origin[i])
+        if self.wake_at is not None and t >= self.wake_at - 1e-9:
+            self.wake_at = None
+            batch.append(Event(t, EventKind.WAKE))
+            self._row(t, EVENT_NAMES[EventKind.WAKE], -1, -1, None)
+        batch.sort(key=lambda e: int(e.kind))  # δ, π, β, α, ζ, κ; stable within a kind
+        return batch
+
+    def _pickup(self, t: float, j: int, i: int) -> Event:
+        if self.check and (self.state[i] != -1 or len(self.onboard[j]) >= int(self.fleet.capacity[j])):
+            raise AssertionError(f"t={t}: pickup of {i} by taxi {j}: state {self.state[i]}, load {self.onboard[j]}")
+        self.onboard[j] = sorted(self.onboard[j] + [i])
+        self.state[i] = j
+        self.waiting.pop(i, None)
+        self.riding[i] = PassengerView(i, float(self.requests.time[i]), self.requests.origin[i],
+                                       self.requests.destination[i], j, t)
+        self.rho[i] = t
+        if Stop.pick(i) in self.plan[j]:
+            self.plan[j].remove(Stop.pick(i))
+        self._consume(j, i, StopKind.PICK)
+        self._record_error(StopKind.PICK, i, t)
+        self._row(t, EVENT_NAMES[EventKind.PICKUP], j, i, self.requests.origin[i])
+        return Event(t, EventKind.PICKUP, j, i, self.requests.origin[i].node)
+
+    def _dropoff(self, t: float, j: int, i: int) -> Event:
+        self.onboard[j].remove(i)
+        self.customers[j].discard(i)
+        self.state[i] = -3
+        self.riding.pop(i, None)
+        self.sigma[i] = t
+        if Stop.drop(i) in self.plan[j]:
+            self.plan[j].remove(Stop.drop(i))
+        self._consume(j, i, StopKind.DROP)
+        self._record_error(StopKind.DROP, i, t)
+        if t >= self.stop.warmup and self.stop.deliveries is not None:
+            self.measured.append(i)
+        self._row(t, EVENT_NAMES[EventKind.DROPOFF], j, i, self.requests.destination[i])
+        return Event(t, EventKind.DROPOFF, j, i, self.requests.destination[i].node)
+
+    def _consume(self, j: int, i: int, kind: StopKind) -> None:
+        if (i, kind) in self.sent[j]:
+            self.sent[j].remove((i, kind))
+
+    def _record_error(self, kind: StopKind, i: int, t: float) -> None:
+        pred = self.predicted.pop((kind, i), None)
+        if pred is not None:
+            self.errors[kind].append((t, pred[1], pred[0]))
+
+    # -------------------------------------------------------------------------------- decisions
+    def _view(self, t: float) -> StateView:
+        vehicles = {
+            j: VehicleView(j, self.pos[j], len(self.onboard[j]), int(self.fleet.capacity[j]),
+                           float(self.fleet.speed[j]), tuple(self.onboard[j]), tuple(self.plan[j]))
+            for j in range(len(self.fleet)) if self.active[j]
+        }
+        onboard = {i: self.riding[i] for i in sorted(self.riding)}
+        return StateView(t, self.net, MappingProxyType(vehicles), MappingProxyType(dict(sorted(self.waiting.items()))),
+                         MappingProxyType(onboard))
+
+    def _decide(self, t: float, batch: list[Event]) -> None:
+        view = self._view(t)
+        w0 = _time.perf_counter()
+        decision = self.policy.decide(view, batch)
+        wall = _time.perf_counter() - w0
+        if decision is None:
+            return
+        checked = validate_decision(view, decision, policy=self.policy.name, n_passengers=len(self.requests))
+        self._apply(t, checked)
+        self.decisions.append(decision_row(len(self.decisions), t, decision, len(batch), wall))
+
+    def _sumo_list(self, j: int) -> list[tuple[int, StopKind]]:
+        """The stops SUMO is to serve for taxi ``j``: its plan, riders passed on the way, the other riders."""
+        plan, net = self.plan[j], self.net
+        req = self.requests
+        out: list[tuple[int, StopKind]] = []
+        in_plan = {s.passenger for s in plan if s.kind is StopKind.DROP}
+        rest = [k for k in self.onboard[j] if k not in in_plan]
+        if plan and rest:
+            first = plan[0]
+            target = req.origin[first.passenger] if first.kind is StopKind.PICK else req.destination[first.passenger]
+            segs = net.route(self.pos[j], target)
+            passed: list[tuple[float, int]] = []
+            done = 0.0
+            for e, a, b in segs:
+                for k in rest:
+                    r = req.destination[k]
+                    if r.edge == e and a < r.offset <= b:
+                        passed.append((done + r.offset - a, k))
+                    elif r.edge < 0 and b >= float(net.edge_length[e]) - 1e-9 and int(net.edge_to[e]) == r.node:
+                        passed.append((done + b - a, k))
+                done += b - a
+            for _, k in sorted(passed):
+                if k in rest:
+                    out.append((k, StopKind.DROP))
+                    rest.remove(k)
+        picked: list[int] = []
+        for s in plan:
+            out.append((s.passenger, s.kind))
+            if s.kind is StopKind.PICK:
+                picked.append(s.passenger)
+        dropped = {i for i, kind in out if kind is StopKind.DROP}
+        # Riders not dropped by the plan, then passengers picked without a drop: nearest first.
+        here = req.destination[plan[-1].passenger] if plan and plan[-1].kind is StopKind.DROP else (
+            req.origin[plan[-1].passenger] if plan else self.pos[j])
+        todo = rest + [i for i in picked if i not in dropped]
+        while todo:
+            k = min(todo, key=lambda x: (net.distance(here, req.destination[x]), x))
+            out.append((k, StopKind.DROP))
+            here = req.destination[k]
+            todo.remove(k)
+        return out
+
+    def _apply(self, t: float, checked: Checked) -> None:
+        for j, plan in checked.plans.items():
+            self.plan[j] = list(plan)
+        if checked.wake_at is not None:
+            self.wake_at = checked.wake_at if math.isfinite(checked.wake_at) else None
+        self._sync(t)
+
+    def _sync(self, t: float) -> None:
+        """Dispatch every taxi whose list of stops for SUMO changed with its plan."""
+        wanted = {j: self._sumo_list(j) for j in range(len(self.fleet)) if self.active[j]}
+        changed = [j for j, lst in wanted.items() if lst != self.sent[j]]
+        if not changed:
+            return
+        holder = {i: j for j, lst in wanted.items() for i, kind in lst if kind is StopKind.PICK}
+        # Release pickups SUMO holds for a taxi that no longer plans them (see the module docstring).
+        released: set[int] = set()
+        for j in wanted:
+            for i in sorted(self.customers[j]):
+                if self.state[i] == -1 and holder.get(i) != j:
+                    self._release(i)
+                    self.customers[j].discard(i)
+                    released.add(j)
+        if released:
+            for r in self.sim.person.getTaxiReservations(1):
+                self.res_id[int(r.persons[0][1:])] = r.id
+        for j in sorted(set(changed) | released):
+            self._dispatch(t, j, wanted[j])
+            if not wanted[j] and j in released:
+                self._park(j)
+
+    def _next_edges(self, e: int) -> list[str]:
+        """Normal edges a vehicle at the end of edge ``e`` can drive onto, longest first."""
+        net, out = self.net, []
+        for c in net.out_edges(int(net.edge_to[e])):
+            if self.sn.turns:
+                out += list(net.out_edges(int(net.edge_to[c])))
+            else:
+                out.append(c)
+        return [net.edge_ids[k] for k in sorted(set(out), key=lambda k: (-float(net.edge_length[k]), k))]
+
+    def _park(self, j: int) -> None:
+        """Stop a taxi that lost its last customer on a normal edge ahead, where it can brake (A33).
+
+        Left to itself, SUMO's idle algorithm may put the stop on a junction's internal lane, after
+        which the next dispatch of that taxi fails and SUMO removes it from the simulation.
+        """
+        v, tid = self.sim.vehicle, f"t{j}"
+        road, pos, speed = v.getRoadID(tid), float(v.getLanePosition(tid)), float(v.getSpeed(tid))
+        ahead = pos + speed * speed / (2 * max(float(v.getDecel(tid)), 0.1)) + 2.0
+        if road in self.edge_index and "->" not in road and ahead < float(self.net.edge_length[self.edge_index[road]]):
+            places = [(road, ahead, int(v.getLaneIndex(tid)))]
+        else:
+            route, k = v.getRoute(tid), int(v.getRouteIndex(tid))
+            nxt = [e for e in route[k + 1:] if e in self.edge_index and "->" not in e][:1]
+            if not nxt and self.last_edge[j] >= 0:  # the route ends here: extend it by one edge
+                nxt = self._next_edges(self.last_edge[j])[:1]
+                if nxt:
+                    try:
+                        v.changeTarget(tid, nxt[0])
+                    except self.refused:
+                        self.reroute_failures += 1
+                        nxt = []
+            if not nxt:
+                return
+            places = [(nxt[0], min(5.0, float(self.net.edge_length[self.edge_index[nxt[0]]])), 0)]
+        for edge, at, lane in places:
+            try:
+                v.setStop(tid, edge, pos=at, laneIndex=lane, duration=1e9, flags=1)
+                self.n_park += 1
+                return
+            except self.refused:  # no room to stop there: SUMO's idle algorithm takes over
+                self.park_failures += 1
+
+    def _release(self, i: int) -> None:
+        self.n_release += 1
+        pid = f"p{i}"
+        stage = self.sim.person.getStage(pid, 0)
+        self.sim.person.appendStage(pid, stage)
+        self.sim.person.removeStage(pid, 0)
+        self.predicted.pop((StopKind.PICK, i), None)
+        self.predicted.pop((StopKind.DROP, i), None)
+
+    def _dispatch(self, t: float, j: int, lst: list[tuple[int, StopKind]]) -> None:
+        self.sent[j] = list(lst)
+        if not lst:
+            return  # nothing assigned and no one on board: SUMO's idle algorithm stops the taxi
+        ids = [self.res_id[i] for i, _ in lst]
+        self.n_dispatch += 1
+        try:
+            self.sim.vehicle.dispatchTaxi(f"t{j}", ids)
+        except self.refused as exc:  # an unreachable stop or a refused re-dispatch
+            self.dispatch_failures += 1
+            if len(self.failure_notes) < 5:
+                self.failure_notes.append(f"t={t:g} s: dispatch of taxi {j} failed ({str(exc)[:160]})")
+            return
+        self.customers[j] = {i for i, _ in lst}
+        acts = " ".join(st.actType for st in self.sim.vehicle.getStops(f"t{j}"))
+        missing = [i for i, kind in lst
+                   if f"{'pickup' if kind is StopKind.PICK else 'dropOff'} p{i} ({self.res_id[i]})" not in acts]
+        if missing:  # SUMO could not place a stop (too close ahead to brake for): dispatch again next step
+            self.unplaced += 1
+            road = self.sim.vehicle.getRoadID(f"t{j}")
+            req = self.requests
+            places = {self.sn.sumo_place(req.origin[i] if k is StopKind.PICK else req.destination[i])[0]
+                      for i, k in lst if i in missing}
+            if road in places and road in self.edge_index:
+                # A stop behind the taxi on its own edge: SUMO assigns it to this pass and fails. Drive on
+                # to the next edge first; the next step's dispatch routes round to it.
+                nxt = self._next_edges(self.edge_index[road])
+                if nxt:
+                    try:
+                        self.sim.vehicle.changeTarget(f"t{j}", nxt[0])
+                    except self.refused:  # the next step's dispatch is tried all the same
+                        self.reroute_failures += 1
+            self.retry[j] = self.retry.get(j, 0) + 1
+            self.sent[j] = []
+        else:
+            self.retry.pop(j, None)
+        # Predicted stop times: free flow at nominal speed along the planning network, stop after stop.
+        here, clock, speed = self.pos[j], t, float(self.fleet.speed[j])
+        for i, kind in lst:
+            there = self.requests.origin[i] if kind is StopKind.PICK else self.requests.destination[i]
+            clock += self.net.distance(here, there) / speed
+            if kind is StopKind.PICK:
+                clock += self.settings.pickup_dwell_s
+            self.predicted[(kind, i)] = (t, clock)
+            here = there
+
+    # -------------------------------------------------------------------------------- loop
+    def observe(self, t: float, present: set[str]) -> int:
+        self.now = t
+        self._batch = self._observe(t, present)
+        return len(self.measured)
+
+    def act(self, t: float) -> None:
+        if self._batch:
+            self._decide(t, self._batch)
+        for j in [k for k, n in self.retry.items() if n <= MAX_RETRIES and self.active[k]]:
+            self._dispatch(t, j, self._sumo_list(j))
+
+    def run(self, cmd: list[str], folder: Path) -> RunResult:
+        wall0 = _time.perf_counter()
+        self.policy.start(RunSetup(self.net, self.fleet, self.objective, False, self.seed))
+        steps = run_steps(self.sim, cmd, folder, stepper=self, stop=self.stop, settings=self.settings,
+                          requests=self.requests, monitor=self.monitor)
+        self.now, self.teleports = steps.end_time, steps.teleports
+        if steps.end_reason.kind is EndKind.DELIVERIES:
+            del self.measured[self.stop.deliveries:]
+        notes = steps.notes + short_note(self.stop, len(self.measured), steps.end_reason)
+        return self._result(notes, steps.end_reason, wall0)
+
+    def _result(self, notes: list[str], end_reason: EndReason, wall0: float) -> RunResult:
+        end_t = self.now
+        for j in range(len(self.fleet)):
+            self._row(end_t, "end", j, -1, None)
+        if self.stop.deliveries is None:
+            self.measured = measured_by_time(self.sigma, self.stop.warmup)
+        notes += self._robustness_notes()
+        notes += prediction_notes(self.errors)
+        events = pd.DataFrame(self.log, columns=EVENT_COLUMNS)
+        events = events.sort_values("time", kind="mergesort").reset_index(drop=True)
+        return RunResult(
+            events=events, decisions=decision_table(self.decisions), requests=self.requests, fleet=self.fleet,
+            network=self.net, objective=self.objective, stop=self.stop, policy=self.policy.name, seed=self.seed,
+            end_reason=end_reason, end_time=end_t, measured=tuple(int(i) for i in self.measured),
+            notes=tuple(notes), wall_s=_time.perf_counter() - wall0,
+        )
+
+    def _robustness_notes(self) -> list[str]:
+        out = [f"sumo: step {self.settings.step_s:g} s, pickup dwell {self.settings.pickup_dwell_s:g} s, "
+               f"drop-off dwell {self.settings.dropoff_dwell_s:g} s, "
+               f"{'connection-aware' if self.sn.turns else 'junction-level'} network; {self.n_dispatch} dispatches, "
+               f"{self.n_release} pickups released from a taxi, {self.n_park} idle stops placed"]
+        if self.teleports:
+            out.append(f"sumo: {self.teleports} teleports (vehicles jumped ahead after being stuck)")
+        if self.vanished:
+            out.append(f"sumo: {len(self.vanished)} taxis were removed by SUMO during the run (first: taxi "
+                       f"{self.vanished[0][1]} at t={self.vanished[0][0]:g} s); their riders stay on board")
+        if self.unplaced:
+            given_up = sum(1 for n in self.retry.values() if n > MAX_RETRIES)
+            out.append(f"sumo: {self.unplaced} dispatches left a stop SUMO could not place (too close ahead to "
+                       f"brake, or behind the taxi on the same edge); each was dispatched again the next step"
+                       + (f"; {given_up} taxis gave up after {MAX_RETRIES} tries" if given_up else ""))
+        if self.reroute_failures:
+            out.append(f"sumo: {self.reroute_failures} route changes SUMO refused (changeTarget); those taxis kept "
+                       "their routes")
+        if self.park_failures:
+            out.append(f"sumo: {self.park_failures} idle stops could not be placed; SUMO's idle algorithm placed them")
+        if self.dispatch_failures:
+            out.append(f"sumo: {self.dispatch_failures} dispatches failed; first: " + "; ".join(self.failure_notes))
+        due = self.requests.time <= self.now - 2 * self.settings.step_s
+        unseen = int((due & (self.state == -2)).sum())
+        if unseen:
+            out.append(f"sumo: {unseen} persons never made a reservation (unreachable or refused by SUMO)")
+        return out
+
+
+def prediction_notes(errors: Mapping[StopKind, list[tuple[float, float, float]]]) -> list[str]:
+    """One line per stop kind: how far actual times were from the last prediction before them."""
+    out = []
+    for kind, label in ((StopKind.PICK, "pickups"), (StopKind.DROP, "drop-offs")):
+        rows = errors.get(kind, [])
+        if not rows:
+            continue
+        a = np.array(rows, dtype=np.float64)
+        err = a[:, 0] - a[:, 1]
+        ahead = a[:, 1] - a[:, 2]
+        ratio = (a[:, 0] - a[:, 2])[ahead > 1] / ahead[ahead > 1]
+        out.append(f"prediction error, {label} (actual - predicted at the last dispatch, n={len(a)}): "
+                   f"mean {err.mean():+.1f} s, mean |error| {np.abs(err).mean():.1f} s, "
+                   f"median actual/predicted time ahead {float(np.median(ratio)) if len(ratio) else math.nan:.2f}")
+    return out
+
