@@ -14,7 +14,7 @@ import pytest
 
 from rsopt.core.errors import InputError
 from rsopt.core.metrics import PASSENGER_COLUMNS, passenger_table, summarize
-from rsopt.core.model import Decision, Event, Fleet, Objective, Requests, RunSetup, StateView
+from rsopt.core.model import Decision, Event, EventKind, Fleet, Objective, Requests, RunSetup, StateView, StopKind
 from rsopt.core.network import RoadNetwork, grid_network
 from rsopt.core.records import EVENT_COLUMNS, RunResult, StopRule
 from rsopt.engines.base import RunOptions
@@ -354,6 +354,74 @@ def test_pickups_switched_between_taxis_are_released() -> None:
     note = next(n for n in r.notes if "pickups released" in n)
     assert int(note.split(" pickups released")[0].rsplit(", ", 1)[1]) > 0
     assert not any("removed by SUMO" in n for n in r.notes)
+
+
+# ------------------------------------------------------------------------------------------ leaving service
+@dataclass(frozen=True, eq=False)
+class LeavingScenario(SmallScenario):
+    """SmallScenario with taxi 0 leaving at 60 s (a rider on board then), taxi 1 at 150 s, taxi 2 staying."""
+
+    name: str = "sumo-small-leaving"
+
+    def make_fleet(self, seed: int, vehicles: int | None = None, capacity: int | None = None) -> Fleet:
+        f = super().make_fleet(seed, vehicles, capacity)
+        return Fleet(f.capacity, f.speed, f.start, leave_time=np.array([60.0, 150.0, np.inf])[: len(f)])
+
+
+class Watcher:
+    """``nearest``, recording every view's vehicles and every event kind it is given."""
+
+    name = "watcher"
+    node_arrival_epochs = False
+
+    def __init__(self) -> None:
+        from baselines.nearest import NearestPolicy
+
+        self.nearest = NearestPolicy()
+        self.views: list[tuple[float, dict[int, Any]]] = []
+        self.events: list[Event] = []
+
+    def start(self, setup: RunSetup) -> None:
+        self.nearest.start(setup)
+
+    def decide(self, state: StateView, events: Sequence[Event]) -> Decision | None:
+        self.views.append((state.time, dict(state.vehicles)))
+        self.events += events
+        return self.nearest.decide(state, events)
+
+
+def test_leaving_vehicles_under_sumo() -> None:
+    """Taxis leave at their leave time when empty, else at their last drop-off; no passenger is lost."""
+    scen = LeavingScenario()
+    fleet = scen.make_fleet(1)
+    watcher = Watcher()
+    r = sumo_engine(scen, fleet, scen.make_requests(1), watcher, Objective(), stop=StopRule(end_time=1500.0), seed=1,
+                    opts=RunOptions(engine="sumo", check=True), monitor=None)
+    check_invariants(r)
+    ev = r.events
+    leaves = ev[ev["event"] == "leave"]
+    assert sorted(leaves["vehicle"]) == [0, 1] and (leaves["load"] == 0).all()
+    left_at = dict(zip(leaves["vehicle"], leaves["time"], strict=True))
+    assert left_at[0] > 60.0  # a rider on board at 60 s: taxi 0 left at its last drop-off
+    assert left_at[0] in set(ev[(ev["event"] == "dropoff") & (ev["vehicle"] == 0)]["time"])
+    assert {e.vehicle for e in watcher.events if e.kind is EventKind.LEAVE} == {0, 1}
+    # Leaving: in the view as such, drops only, no pickup after the leave time; gone once it left.
+    marked = [(t, vs[0]) for t, vs in watcher.views if 0 in vs and vs[0].leaving]
+    assert marked and all(t >= 60.0 and all(st.kind is StopKind.DROP for st in v.plan) for t, v in marked)
+    for j in (0, 1):
+        picks = ev[(ev["event"] == "pickup") & (ev["vehicle"] == j)]["time"]
+        assert (picks <= math.ceil(float(fleet.leave_time[j]))).all()
+        assert all(j not in vs for t, vs in watcher.views if t > left_at[j])
+    # Conservation: every request delivered (taxi 2 serves the rest), nobody left on board.
+    p = passenger_table(r)
+    assert len(p) == 6 and (p["status"] == "delivered").all(), p[["passenger", "status"]]
+    assert any("2 taxis left service" in n for n in r.notes)
+
+
+def test_sumo_dispatchers_refuse_leave_times() -> None:
+    """SUMO's own dispatchers cannot keep a leaving taxi from new customers: a one-line InputError."""
+    with pytest.raises(InputError, match="do not model vehicles leaving service"):
+        run(LeavingScenario(), "sumo-greedy", seed=1, objective=Objective(), opts=RunOptions(engine="sumo"))
 
 
 def test_corrupt_sumo_network_is_a_one_line_error(tmp_path: Path) -> None:

@@ -9,6 +9,8 @@ model event             what SUMO reports
 ======================  ==========================================================================
 α request               a new taxi reservation (``person.getTaxiReservations(1)``)
 π pickup / δ drop-off   a person enters / leaves a taxi (``vehicle.getPersonIDList``)
+γ leave                 the first step at or after the taxi's leave time with no one on board, or
+                        its last drop-off after that time (the taxi is then removed from SUMO)
 β join                  the taxi is in the simulation after its depart step
 ζ node arrival          a taxi leaves a normal edge (for policies with node-arrival epochs)
 κ wake-up               the first step at or after the time the policy asked for
@@ -26,6 +28,10 @@ Riders on board are always in a taxi's list (SUMO must know where to drop them):
 vehicle's plan come first in plan order; riders whose destination lies on the planned route to the
 plan's first stop are dropped on the way (A32, as in the built-in engine); the others are dropped
 after the plan, nearest first. An empty plan with riders on board therefore keeps driving them home.
+
+A vehicle past its leave time with riders on board is ``leaving`` (in the policy's view, as in the
+built-in engine): it keeps only the drops of its plan, the contract refuses it new pickups, and it
+leaves at its last drop-off.
 
 Commands SUMO refuses (``TraCIException``) are counted, and the counts end the run's notes.
 """
@@ -121,6 +127,13 @@ class CoSimulation:
         self._batch: list[Event] = []  # this step's events, observed before the stop rule, acted on after
         #: A refused command (libsumo's or traci's: the session's module decides which).
         self.refused: type[Exception] = sim.TraCIException
+        # Leaving service (the built-in engine's γ): a vehicle past its leave time with riders is
+        # ``leaving`` until its last drop-off; one that left is out of the run for good.
+        assert fleet.join_time is not None and fleet.leave_time is not None  # Fleet fills both in
+        self.leave_at = [float(fleet.leave_time[j]) if fleet.leave_time[j] > fleet.join_time[j] else math.inf
+                         for j in range(n)]  # leave == join: the built-in engine processes γ before β
+        self.leaving = [False] * n
+        self.left = [False] * n
 
     # -------------------------------------------------------------------------------- observation
     def _position(self, j: int) -> Point:
@@ -155,6 +168,8 @@ class CoSimulation:
         sim, batch = self.sim, []
         for j in range(len(self.fleet)):
             tid = f"t{j}"
+            if self.left[j]:
+                continue
             if tid not in vehicles_present:
                 if self.active[j]:  # SUMO removed it (an error of its own): out of service from now on
                     self.active[j] = False
@@ -192,12 +207,51 @@ class CoSimulation:
                 batch.append(Event(t, EventKind.REQUEST, -1, i, self.requests.origin[i].node))
                 self._row(float(self.requests.time[i]), EVENT_NAMES[EventKind.REQUEST], -1, i,
                           self.requests.origin[i])
+        batch += self._leaves(t)
         if self.wake_at is not None and t >= self.wake_at - 1e-9:
             self.wake_at = None
             batch.append(Event(t, EventKind.WAKE))
             self._row(t, EVENT_NAMES[EventKind.WAKE], -1, -1, None)
         batch.sort(key=lambda e: int(e.kind))  # δ, π, β, α, ζ, κ; stable within a kind
         return batch
+
+    def _leaves(self, t: float) -> list[Event]:
+        """γ of the vehicles due: at the leave time when empty, else at the last drop-off (as built-in).
+
+        A vehicle with riders at its leave time keeps only the drops of its plan; pickups SUMO holds
+        for it are released (:meth:`_sync`).
+        """
+        out: list[Event] = []
+        marked = False
+        for j in range(len(self.fleet)):
+            if not self.active[j]:
+                continue
+            if self.leaving[j] and not self.onboard[j]:
+                out.append(self._leave(t, j))
+            elif not self.leaving[j] and t >= self.leave_at[j] - 1e-9:
+                if self.onboard[j]:
+                    self.leaving[j] = marked = True
+                    self.plan[j] = [s for s in self.plan[j] if s.kind is StopKind.DROP]
+                else:
+                    out.append(self._leave(t, j))
+        if marked:
+            self._sync(t)
+        return out
+
+    def _leave(self, t: float, j: int) -> Event:
+        """Taxi ``j`` leaves service empty: its waiting customers get their ride back, SUMO removes it."""
+        self._row(t, EVENT_NAMES[EventKind.LEAVE], j, -1, None)
+        held = [i for i in sorted(self.customers[j]) if self.state[i] == -1]
+        for i in held:
+            self._release(i)
+        if held:
+            for r in self.sim.person.getTaxiReservations(1):
+                self.res_id[int(r.persons[0][1:])] = r.id
+        self.active[j], self.leaving[j], self.left[j] = False, False, True
+        self.plan[j], self.sent[j], self.customers[j] = [], [], set()
+        self.retry.pop(j, None)
+        self.sim.vehicle.remove(f"t{j}")
+        return Event(t, EventKind.LEAVE, j, -1, self.pos[j].node)
 
     def _pickup(self, t: float, j: int, i: int) -> Event:
         if self.check and (self.state[i] != -1 or len(self.onboard[j]) >= int(self.fleet.capacity[j])):
@@ -243,7 +297,7 @@ class CoSimulation:
     def _view(self, t: float) -> StateView:
         vehicles = {
             j: VehicleView(j, self.pos[j], len(self.onboard[j]), int(self.fleet.capacity[j]),
-                           float(self.fleet.speed[j]), tuple(self.onboard[j]), tuple(self.plan[j]))
+                           float(self.fleet.speed[j]), tuple(self.onboard[j]), tuple(self.plan[j]), self.leaving[j])
             for j in range(len(self.fleet)) if self.active[j]
         }
         onboard = {i: self.riding[i] for i in sorted(self.riding)}
@@ -489,6 +543,9 @@ class CoSimulation:
         if self.reroute_failures:
             out.append(f"sumo: {self.reroute_failures} route changes SUMO refused (changeTarget); those taxis kept "
                        "their routes")
+        n_left = sum(self.left)
+        if n_left:
+            out.append(f"sumo: {n_left} taxis left service (removed from SUMO at their leave time or last drop-off)")
         if self.park_failures:
             out.append(f"sumo: {self.park_failures} idle stops could not be placed; SUMO's idle algorithm placed them")
         if self.dispatch_failures:

@@ -46,9 +46,11 @@ def sumo_engine(
     settings = SumoSettings.from_options(dict(getattr(opts, "engine_options", ()) or ()))
     if opts.speed_factor_sigma:
         raise InputError("--speed-factor-sigma is a built-in engine setting; SUMO has its own traffic")
-    if fleet.leave_time is not None and np.isfinite(fleet.leave_time).any():
-        raise InputError("the sumo engine does not model vehicles leaving service (fleet leave times)")
     algorithm = getattr(policy, "sumo_algorithm", None)
+    if algorithm is not None and fleet.leave_time is not None and np.isfinite(fleet.leave_time).any():
+        # SUMO's dispatchers would keep giving a taxi past its leave time new customers.
+        raise InputError(f"{policy.name}: SUMO's own dispatchers do not model vehicles leaving service "
+                         "(fleet leave times); the policies of the model do")
     tmp_ctx = None
     if settings.keep_dir:
         folder = Path(settings.keep_dir)
