@@ -1,10 +1,11 @@
 """SUMO's own taxi dispatchers as peer methods: ``sumo-greedy``, ``sumo-greedyClosest``, ...
 
 These methods decide nothing in Python: under ``--engine sumo`` the engine runs SUMO's built-in
-dispatcher of that name on the same instance, demand and fleet, and reads the passengers' times from
-SUMO's tripinfo output (``rsopt.engines.sumo.parse_tripinfo``). Under any other engine they refuse to
-start in one line. The dispatch period defaults to 1 s, the period at which the event-driven
-controllers can react (SUMO's own default of 60 s roughly doubles waiting at low load: spec §8).
+dispatcher of that name on the same instance, demand and fleet (``rsopt.engines.sumo.peers``), and
+reads the passengers' times from SUMO's tripinfo output (``rsopt.engines.sumo.tripinfo``). Under any
+other engine they refuse to start in one line, and so they do for a fleet with leave times. The
+dispatch period defaults to 1 s, the period at which the event-driven controllers can react (SUMO's
+own default of 60 s roughly doubles waiting at low load: spec §8).
 """
 
 from __future__ import annotations

@@ -487,17 +487,20 @@ class CoSimulation:
 
     # -------------------------------------------------------------------------------- loop
     def observe(self, t: float, present: set[str]) -> int:
+        """This step's events (:class:`~rsopt.engines.sumo.steps.Stepper`); the measured deliveries so far."""
         self.now = t
         self._batch = self._observe(t, present)
         return len(self.measured)
 
     def act(self, t: float) -> None:
+        """The policy's decision on this step's events, and the dispatches SUMO could not place last step."""
         if self._batch:
             self._decide(t, self._batch)
         for j in [k for k, n in self.retry.items() if n <= MAX_RETRIES and self.active[k]]:
             self._dispatch(t, j, self._sumo_list(j))
 
     def run(self, cmd: list[str], folder: Path) -> RunResult:
+        """Start SUMO with ``cmd`` (outputs in ``folder``), run to the stop rule, and return the result."""
         wall0 = _time.perf_counter()
         self.policy.start(RunSetup(self.net, self.fleet, self.objective, False, self.seed))
         steps = run_steps(self.sim, cmd, folder, stepper=self, stop=self.stop, settings=self.settings,
