@@ -28,7 +28,7 @@ from rsopt.engines.sumo import (
     write_network,
     write_routes,
 )
-from rsopt.engines.sumo.session import sumo_command, sumo_module
+from rsopt.engines.sumo.session import close_sumo, start_sumo, sumo_command, sumo_module
 from rsopt.experiment.runner import run
 
 libsumo = pytest.importorskip("libsumo")
@@ -429,8 +429,21 @@ def test_corrupt_sumo_network_is_a_one_line_error(tmp_path: Path) -> None:
     bad = tmp_path / "bad.net.xml"
     bad.write_text("<net><edge id=")
     scen = SmallScenario(sumo_net=bad)
-    with pytest.raises(InputError, match="netconvert failed"):
+    with pytest.raises(InputError, match=r"bad\.net\.xml'?: netconvert failed") as err:
         run(scen, "nearest", seed=1, objective=Objective(), opts=RunOptions(engine="sumo"))
+    assert "\n" not in str(err.value)
+    assert (passenger_table(run_small("nearest"))["status"] == "delivered").all()
+
+
+def test_session_start_failure_and_close_without_start(tmp_path: Path) -> None:
+    """A start SUMO refuses is a one-line InputError; closing a session never started is a no-op."""
+    close_sumo(libsumo)
+    sn = SumoNetwork(tmp_path / "missing.net.xml", GRID, False, {})
+    cmd = sumo_command(sn, tmp_path / "missing.rou.xml", tmp_path, SumoSettings(), seed=1, end_s=10)
+    with pytest.raises(InputError, match="SUMO did not start") as err:
+        start_sumo(libsumo, cmd, tmp_path, False)
+    assert "\n" not in str(err.value)
+    close_sumo(libsumo)
     assert (passenger_table(run_small("nearest"))["status"] == "delivered").all()
 
 
