@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 
 from rsopt.cli import main
-from tests.test_cli_catalogue import HEADER, NET, RUN, _argv, _check_one_line, make_inputs
+from tests.test_cli_catalogue import GRID, HEADER, NET, RUN, _argv, _check_one_line, make_inputs
 
 # Two trips of the shipped TLC head file that match the midtown network.
 ROW1 = ("2016-01-01 00:00:03,2016-01-01 00:06:19,"
@@ -62,6 +62,7 @@ PROBE: list[tuple[str, list[str], str]] = [
      "most dropped: coordinates missing or unreadable, 2; expected finite decimal degrees"),
     ("trips-one-row", [*NET, "--trips", "{one_row}"], "pass --rate to resample"),
     ("trips-timestamps-format", [*NET, "--trips", "{bad_time}"], "expected YYYY-MM-DD HH:MM:SS"),
+    ("variant-empty-value", [*GRID, "--method", "rhc:mu="], "parameter 'mu' has no value (write mu=VALUE)"),
 ]
 
 

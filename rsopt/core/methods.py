@@ -126,7 +126,9 @@ def parse_variant(text: str) -> Variant:
         for part in rest.split("+"):
             key, eq, value = part.partition("=")
             key, value = key.strip(), value.strip()
-            if not eq or not key or not value:
+            if eq and key and not value:
+                raise InputError(f"method variant {text!r}: parameter {key!r} has no value (write {key}=VALUE)")
+            if not eq or not key:
                 raise InputError(f"method variant {text!r}: {part!r} is not name=value")
             if key in overrides:
                 raise InputError(f"method variant {text!r}: parameter {key!r} is given twice")
