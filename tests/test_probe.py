@@ -104,3 +104,15 @@ def test_trips_with_semicolons_or_iso_times_read_like_the_plain_file(variant: st
         outs[name] = tmp_path / f"out-{name}"
         assert main([*_argv(NET, files), "--trips", files[name], "--quiet", "--out", str(outs[name])]) == 0
     assert _passengers(outs["plain"]).equals(_passengers(outs[variant]))
+
+
+@pytest.mark.parametrize("omega", ["0", "-0", "5e-324", "1"])
+@pytest.mark.parametrize("method", ["rhc", "rhc-paper", "fh-milp"])
+def test_the_ends_of_omega_serve_everyone(method: str, omega: str, tmp_path: Path) -> None:
+    """Probe 8: at omega 0 (waiting weighs nothing) and 1 methods still serve; they served no one at 0."""
+    out = tmp_path / "run"
+    assert main([*_argv(RUN, {"tmp": str(tmp_path)}), "--instance", "grid-11", "--method", method,
+                 "--omega", omega, "--deliveries", "10", "--quiet", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["measured"] == 10 and summary["end_reason"] == "10 measured deliveries"
+    assert summary["omega"] == float(omega)  # the metrics keep the omega given

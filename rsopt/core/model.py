@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import IntEnum
 from typing import Any, NamedTuple, Protocol, runtime_checkable
 
@@ -145,6 +145,10 @@ class Fleet:
         return len(self.start)
 
 
+#: How far from 0 and 1 methods plan when ω is given as 0 or 1 (:meth:`Objective.planning`).
+END_OMEGA = 1e-6
+
+
 @dataclass(frozen=True)
 class Objective:
     """The paper's objective weights (eq. 3), in seconds: ``μ_w = ω/W_max``, ``μ_y = (1−ω)/Y_max``."""
@@ -165,6 +169,18 @@ class Objective:
     @property
     def mu_w(self) -> float:
         return self.omega / self.w_max
+
+    def planning(self) -> Objective:
+        """The objective a method plans with: ω itself, except at the two ends of its range.
+
+        At ω = 0 waiting carries no weight, so a method that minimizes the objective gains nothing by
+        picking anyone up and idles for ever (at ω = 1 likewise for riders' drop-offs). rsopt's runs serve
+        every passenger, so the ends are read as their limits: ω = 0 plans with ω = :data:`END_OMEGA`,
+        ω = 1 with 1 − :data:`END_OMEGA`. The metrics keep the ω given (``docs/formulation.md``).
+        """
+        if END_OMEGA <= self.omega <= 1.0 - END_OMEGA:
+            return self
+        return replace(self, omega=min(max(self.omega, END_OMEGA), 1.0 - END_OMEGA))
 
     @property
     def mu_y(self) -> float:

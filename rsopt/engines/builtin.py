@@ -188,7 +188,7 @@ class Simulator:
                 self._push(leaves[j], EventKind.LEAVE, ("leave", j))
         for i in range(len(self.requests)):
             self._push(self.requests.time[i], EventKind.REQUEST, ("request", i))
-        self.policy.start(RunSetup(self.net, self.fleet, self.objective, self.dest_known, self.seed))
+        self.policy.start(RunSetup(self.net, self.fleet, self.objective.planning(), self.dest_known, self.seed))
 
         end_reason, stopped = run_loop(self._loop, lambda: self._now)
         notes += stopped

@@ -502,7 +502,7 @@ class CoSimulation:
     def run(self, cmd: list[str], folder: Path) -> RunResult:
         """Start SUMO with ``cmd`` (outputs in ``folder``), run to the stop rule, and return the result."""
         wall0 = _time.perf_counter()
-        self.policy.start(RunSetup(self.net, self.fleet, self.objective, False, self.seed))
+        self.policy.start(RunSetup(self.net, self.fleet, self.objective.planning(), False, self.seed))
         steps = run_steps(self.sim, cmd, folder, stepper=self, stop=self.stop, settings=self.settings,
                           requests=self.requests, monitor=self.monitor)
         self.now, self.teleports = steps.end_time, steps.teleports
