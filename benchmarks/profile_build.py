@@ -2,7 +2,7 @@
 
 Not a test. Runs ``rhc`` on ``nyc-midtown-1000`` (the fleet cut to ``--vehicles``, demand scaled with
 it as in ``bench_scale.py``) up to ``--at`` simulated seconds, keeps the last state a decision saw,
-and times every step of ``solvers.rhc_fast.build_fast`` on it with ``timeit`` (a profiler inflates
+and times every step of ``solvers.rhc.fast.build_fast`` on it with ``timeit`` (a profiler inflates
 Python-heavy code, so the steps are timed one by one). Prints one line per step, in ms.
 
 Usage::
@@ -26,10 +26,12 @@ from rsopt.core.methods import make_policy
 from rsopt.core.model import Objective, StateView
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import simulate
-from solvers import rhc_fast
 from solvers.assignment import AssignmentSolver
-from solvers.rhc_build import build_subproblem, future_owner, make_context, planning_horizon, priority_ranks
-from solvers.rhc_params import CHOSEN
+from solvers.rhc import CHOSEN, fast
+from solvers.rhc.build import build_subproblem
+from solvers.rhc.context import make_context
+from solvers.rhc.horizon import planning_horizon
+from solvers.rhc.routes import future_owner, priority_ranks
 from solvers.subproblem import Subproblem
 
 
@@ -69,13 +71,13 @@ def main() -> None:
     ctx = make_context(st, CHOSEN, obj)
     H = planning_horizon(ctx)
     need = np.flatnonzero((ctx.load > 0) | (ctx.can_pick & (ctx.n_waiting > 0)))
-    pts = rhc_fast.horizon_point_arrays(ctx, H, need)
+    pts = fast.horizon_point_arrays(ctx, H, need)
     sp, _ = build_subproblem(st, CHOSEN, obj)
-    act = rhc_fast.active_pairs(ctx, H, sticky=CHOSEN.sticky_target, own_drop=CHOSEN.loaded_never_idle)
+    act = fast.active_pairs(ctx, H, sticky=CHOSEN.sticky_target, own_drop=CHOSEN.loaded_never_idle)
     ranks, _ = priority_ranks(ctx, CHOSEN.b, CHOSEN.gamma)
     owner = future_owner(ctx, ranks)
     pv, pk, pr = act.vehicle, act.kind, act.row
-    futures = rhc_fast._future_lists(ctx, owner, np.unique(pv))
+    futures = fast._future_lists(ctx, owner, np.unique(pv))
     walk = np.array([c for c in range(len(pv)) if any(h != (int(pk[c]), int(pr[c])) for h in futures[int(pv[c])])],
                     dtype=np.int64)
     policy._objective = obj
@@ -89,13 +91,13 @@ def main() -> None:
     solver = AssignmentSolver()
     row("RHCPolicy._full (build + solve)", lambda: policy._full(st, obj, trigger="profile"))
     row("make_context", lambda: make_context(st, CHOSEN, obj))
-    row("build_fast", lambda: rhc_fast.build_fast(ctx, CHOSEN))
-    row("  active_pairs", lambda: rhc_fast.active_pairs(ctx, H, sticky=True, own_drop=True))
-    row("    horizon points", lambda: rhc_fast.horizon_point_arrays(ctx, H, need))
-    row("    V-bar at the points", lambda: rhc_fast._score(ctx, H, pts, rhc_fast._Codes(ctx)))
+    row("build_fast", lambda: fast.build_fast(ctx, CHOSEN))
+    row("  active_pairs", lambda: fast.active_pairs(ctx, H, sticky=True, own_drop=True))
+    row("    horizon points", lambda: fast.horizon_point_arrays(ctx, H, need))
+    row("    V-bar at the points", lambda: fast._score(ctx, H, pts, fast._Codes(ctx)))
     row("  priority ranks + cascade", lambda: future_owner(ctx, priority_ranks(ctx, CHOSEN.b, CHOSEN.gamma)[0]))
     if len(walk):
-        row("  walk_routes", lambda: rhc_fast.walk_routes(ctx, pv[walk], pk[walk], pr[walk], sp.tau[walk], futures))
+        row("  walk_routes", lambda: fast.walk_routes(ctx, pv[walk], pk[walk], pr[walk], sp.tau[walk], futures))
     row("  Subproblem (validation)", lambda: Subproblem(
         vehicles=sp.vehicles, pair_vehicle=sp.pair_vehicle, pair_kind=sp.pair_kind,
         pair_passenger=sp.pair_passenger, r=sp.r, F=sp.F, tau=sp.tau, idle=sp.idle))

@@ -27,8 +27,7 @@ from rsopt.core.params import as_dict, configure
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import simulate
 from solvers.registry import load_solvers
-from solvers.rhc import RHCPolicy
-from solvers.rhc_params import PRESETS, RHCParams, preset
+from solvers.rhc import PRESETS, RHCParams, RHCPolicy, preset
 from solvers.subproblem import RewardMode, Solution, SolveStatus, Subproblem, SubproblemSolver, SubproblemTooLarge
 
 VALUE_RTOL = 1e-7

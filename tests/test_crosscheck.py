@@ -9,7 +9,7 @@ import pytest
 from rsopt.cli import main
 from rsopt.core.errors import InputError
 from solvers.crosscheck import crosscheck_params
-from solvers.rhc_params import CHOSEN, PAPER
+from solvers.rhc import CHOSEN, PAPER
 
 
 def test_params_on_top_of_a_preset() -> None:

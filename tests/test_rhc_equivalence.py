@@ -10,8 +10,7 @@ from rsopt.core.metrics import passenger_table
 from rsopt.core.model import Objective
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import simulate
-from solvers.rhc import RHCPolicy
-from solvers.rhc_params import RHCParams
+from solvers.rhc import RHCParams, RHCPolicy
 from solvers.subproblem import RewardMode
 
 

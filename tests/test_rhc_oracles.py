@@ -28,19 +28,14 @@ from rsopt.core.records import StopRule
 from rsopt.core.tolerance import tolerance
 from rsopt.engines.builtin import simulate
 from solvers.registry import load_solvers
-from solvers.rhc import RHCPolicy, wake_time
-from solvers.rhc_build import (
-    build_subproblem,
-    future_sets,
-    horizon_points,
-    make_context,
-    planning_horizon,
-    priority_ranks,
-    responsibility,
-    threshold_rule,
-    total_travel_value,
-)
-from solvers.rhc_params import RHCParams
+from solvers.rhc import RHCParams, RHCPolicy
+from solvers.rhc.build import build_subproblem
+from solvers.rhc.context import make_context
+from solvers.rhc.horizon import horizon_points, planning_horizon
+from solvers.rhc.policy import wake_time
+from solvers.rhc.routes import future_sets, priority_ranks, responsibility
+from solvers.rhc.threshold import threshold_rule
+from solvers.rhc.values import total_travel_value
 from solvers.subproblem import RewardMode, Solution, Subproblem, SubproblemTooLarge
 
 # The oracle profile of spec §7.
@@ -487,7 +482,7 @@ def test_registered_solvers_reproduce_the_oracle_decisions(name: str) -> None:
 )
 def test_methods_are_registered_entry_points(method: str, solver: str) -> None:
     """`rsopt run --method rhc[-paper][-enum|-milp]` builds the RHC policy with its preset and solver."""
-    from solvers.rhc_params import CHOSEN, PAPER
+    from solvers.rhc import CHOSEN, PAPER
 
     pol = make_policy(method)
     assert isinstance(pol, RHCPolicy) and pol.name == method and pol.node_arrival_epochs
@@ -500,7 +495,7 @@ def test_methods_are_registered_entry_points(method: str, solver: str) -> None:
 
 def test_presets() -> None:
     """`rhc-paper` is `RHCParams()` exactly, `rhc` the chosen readings; overrides apply on top of the preset."""
-    from solvers.rhc_params import CHOSEN, PAPER, preset
+    from solvers.rhc import CHOSEN, PAPER, preset
 
     assert PAPER == RHCParams() and preset("rhc-paper") is PAPER and preset("rhc") is CHOSEN
     assert CHOSEN != PAPER

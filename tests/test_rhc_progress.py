@@ -22,9 +22,9 @@ from rsopt.core.network import Point, grid_network, node_point
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import simulate
 from solvers.assignment import AssignmentSolver
-from solvers.rhc import RHCPolicy
-from solvers.rhc_build import build_subproblem, wake_horizon
-from solvers.rhc_params import CHOSEN, PAPER
+from solvers.rhc import CHOSEN, PAPER, RHCPolicy
+from solvers.rhc.build import build_subproblem
+from solvers.rhc.horizon import wake_horizon
 from solvers.subproblem import RewardMode, Solution, Subproblem
 
 

@@ -16,9 +16,9 @@ from rsopt.core.network import Point, RoadNetwork, grid_network
 from rsopt.core.records import StopRule
 from rsopt.core.tolerance import tolerance
 from rsopt.engines.builtin import simulate
-from solvers.rhc import RHCPolicy
-from solvers.rhc_build import build_subproblem, responsibility
-from solvers.rhc_params import RHCParams
+from solvers.rhc import RHCParams, RHCPolicy
+from solvers.rhc.build import build_subproblem
+from solvers.rhc.routes import responsibility
 
 T_HORIZON = 100.0
 

@@ -19,8 +19,10 @@ from test_rhc_properties import _setup, cases
 from rsopt.core.errors import InputError
 from rsopt.core.model import Objective, StopKind
 from solvers.registry import load_solvers
-from solvers.rhc_build import build_subproblem, discount, make_context, mean_ride_m
-from solvers.rhc_params import CHOSEN, PAPER, RHCParams
+from solvers.rhc import CHOSEN, PAPER, RHCParams
+from solvers.rhc.build import build_subproblem
+from solvers.rhc.context import make_context, mean_ride_m
+from solvers.rhc.values import discount
 
 
 def test_new_readings_are_off_in_the_literal_preset_and_validated() -> None:

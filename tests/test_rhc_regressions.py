@@ -21,9 +21,11 @@ from rsopt.core.network import node_point
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import simulate
 from solvers.registry import load_solvers
-from solvers.rhc import RHCPolicy
-from solvers.rhc_build import build_subproblem, discount, held_pickup_charges, make_context
-from solvers.rhc_params import RHCParams
+from solvers.rhc import RHCParams, RHCPolicy
+from solvers.rhc.build import build_subproblem
+from solvers.rhc.context import make_context
+from solvers.rhc.routes import held_pickup_charges
+from solvers.rhc.values import discount
 
 
 def _steal_state() -> StateView:

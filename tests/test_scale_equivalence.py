@@ -19,8 +19,8 @@ from rsopt.core.model import Objective, StateView
 from rsopt.core.network import RoadNetwork, grid_network
 from rsopt.core.records import RunResult, StopRule
 from rsopt.engines.builtin import simulate
-from solvers.rhc_build import build_subproblem
-from solvers.rhc_params import CHOSEN, PAPER
+from solvers.rhc import CHOSEN, PAPER
+from solvers.rhc.build import build_subproblem
 
 #: Columns of the decision log that hold wall-clock times (the only ones allowed to differ).
 TIMING = ("wall_s", "build_s", "solve_s")

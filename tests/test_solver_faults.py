@@ -16,8 +16,7 @@ from rsopt.core.metrics import passenger_table, summarize
 from rsopt.core.model import Objective
 from rsopt.core.records import RunResult, StopRule
 from rsopt.engines.builtin import simulate
-from solvers.rhc import RHCPolicy
-from solvers.rhc_params import CHOSEN
+from solvers.rhc import CHOSEN, RHCPolicy
 from solvers.subproblem import Solution, SolveStatus, Subproblem
 
 OBJ = Objective()
@@ -91,9 +90,9 @@ def test_a_highs_time_limit_falls_back(reference: RunResult) -> None:
 
 def test_rhc_keeps_current_targets_when_the_fallback_fails_too(monkeypatch: pytest.MonkeyPatch) -> None:
     """When the fallback also fails the vehicles keep their targets, and the run still goes on to its end."""
-    import solvers.rhc
+    import solvers.rhc.policy
 
-    monkeypatch.setattr(solvers.rhc, "_registered_solvers",
+    monkeypatch.setattr(solvers.rhc.policy, "_registered_solvers",
                         lambda: {"fast": lambda: FailingSolver(exc=RuntimeError("down"))})
     res = _run(RHCPolicy(CHOSEN, solver=FailingSolver(every=3), name="rhc"), deliveries=5)
     assert str(res.end_reason) == "5 measured deliveries"
@@ -105,11 +104,11 @@ def test_rhc_keeps_current_targets_when_the_fallback_fails_too(monkeypatch: pyte
 def test_rhc_with_an_uninstalled_solver_runs_on_the_fallback(monkeypatch: pytest.MonkeyPatch,
                                                              reference: RunResult) -> None:
     """rhc-milp without cvxpy/highspy: every full solve is a counted fallback to the exact fast path."""
-    import solvers.rhc
+    import solvers.rhc.policy
     from solvers.registry import load_solvers
 
     registry = {k: v for k, v in load_solvers().items() if k != "milp"}
-    monkeypatch.setattr(solvers.rhc, "_registered_solvers", lambda: registry)
+    monkeypatch.setattr(solvers.rhc.policy, "_registered_solvers", lambda: registry)
     res = _run(RHCPolicy(CHOSEN, solver="milp", name="rhc-milp"))
     pd.testing.assert_frame_equal(_outcomes(res), _outcomes(reference))
     full = res.decisions[res.decisions["kind"] == "full"]
@@ -138,11 +137,11 @@ def test_fh_milp_keeps_plans_when_highs_fails(monkeypatch: pytest.MonkeyPatch) -
 def test_fallbacks_reach_summary_json_and_the_printed_notes(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
                                                             capsys: pytest.CaptureFixture[str]) -> None:
     """`rsopt run` with a missing solver writes a `fallbacks` count in summary.json and prints the note."""
-    import solvers.rhc
+    import solvers.rhc.policy
     from solvers.registry import load_solvers
 
     registry = {k: v for k, v in load_solvers().items() if k != "milp"}
-    monkeypatch.setattr(solvers.rhc, "_registered_solvers", lambda: registry)
+    monkeypatch.setattr(solvers.rhc.policy, "_registered_solvers", lambda: registry)
     code = main(["run", "--instance", "grid-11", "--method", "rhc-milp", "--deliveries", "5", "--quiet",
                  "--out", str(tmp_path / "r")])
     out = capsys.readouterr().out

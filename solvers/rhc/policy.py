@@ -1,13 +1,13 @@
 """The event-driven RHC dispatch policy of Chen & Cassandras (paper §IV, spec §2).
 
 At every decision epoch the policy either runs the threshold rule (a batch of new requests only,
-eq. 28) or the full solve: build the subproblem of Algorithm 1 (:mod:`solvers.rhc_build`), solve it
+eq. 28) or the full solve: build the subproblem of Algorithm 1 (:mod:`solvers.rhc.build`), solve it
 exactly with a registered subproblem solver, and send every vehicle whose target changes a plan of
 length 0 (IDLE) or 1, asking for a wake-up at ``t_k + H_k`` (A5).
 
 Six methods are registered, two presets of parameters times three solvers: ``rhc``, ``rhc-enum``,
-``rhc-milp`` run the chosen readings (:data:`~solvers.rhc_params.CHOSEN`), ``rhc-paper``,
-``rhc-paper-enum``, ``rhc-paper-milp`` the spec's literal ones (:data:`~solvers.rhc_params.PAPER`,
+``rhc-milp`` run the chosen readings (:data:`~solvers.rhc.params.CHOSEN`), ``rhc-paper``,
+``rhc-paper-enum``, ``rhc-paper-milp`` the spec's literal ones (:data:`~solvers.rhc.params.PAPER`,
 ``RHCParams()``); ``-enum`` is the paper's enumeration, ``-milp`` cvxpy + HiGHS, the plain name the
 exact assignment solver. Within a preset they differ only in the solver, so they take the same
 decisions (the tests check it with ``lexmin``). Overrides apply on top of the preset.
@@ -38,8 +38,11 @@ from rsopt.core.model import (
     round_time,
 )
 from rsopt.core.params import as_dict, configure
-from solvers.rhc_build import build_subproblem, make_context, threshold_rule, wake_horizon
-from solvers.rhc_params import CHOSEN, PAPER, RHCParams
+from solvers.rhc.build import build_subproblem
+from solvers.rhc.context import make_context
+from solvers.rhc.horizon import wake_horizon
+from solvers.rhc.params import CHOSEN, PAPER, RHCParams
+from solvers.rhc.threshold import threshold_rule
 from solvers.subproblem import Solution, SolveStatus, SubproblemSolver
 
 log = logging.getLogger(__name__)
@@ -71,7 +74,7 @@ class RHCPolicy:
         The method name the policy reports (default: from the solver, ``rhc``, ``rhc-enum``, ...).
     reference
         Build subproblems with the straightforward implementation instead of the fast path
-        (:func:`~solvers.rhc_build.build_subproblem`); same decisions, slower. For the equivalence
+        (:func:`~solvers.rhc.reference.build_reference`); same decisions, slower. For the equivalence
         tests and ``benchmarks/bench_scale.py``; not a controller parameter, so not recorded.
     """
 
@@ -280,7 +283,7 @@ def _make(method: str, base: RHCParams, solver: str, overrides: dict[str, Any]) 
 
 
 def make_rhc(**overrides: Any) -> RHCPolicy:
-    """``rhc``: the chosen readings (:data:`~solvers.rhc_params.CHOSEN`), exact assignment solver."""
+    """``rhc``: the chosen readings (:data:`~solvers.rhc.params.CHOSEN`), exact assignment solver."""
     return _make("rhc", CHOSEN, "fast", overrides)
 
 
@@ -295,7 +298,7 @@ def make_rhc_milp(**overrides: Any) -> RHCPolicy:
 
 
 def make_rhc_paper(**overrides: Any) -> RHCPolicy:
-    """``rhc-paper``: the spec's literal readings (:data:`~solvers.rhc_params.PAPER`), assignment solver."""
+    """``rhc-paper``: the spec's literal readings (:data:`~solvers.rhc.params.PAPER`), assignment solver."""
     return _make("rhc-paper", PAPER, "fast", overrides)
 
 

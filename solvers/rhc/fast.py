@@ -1,18 +1,18 @@
-"""The fast path of the RHC build: the subproblem of :func:`solvers.rhc_build.build_subproblem`, from arrays.
+"""The fast path of the RHC build: the subproblem of :func:`solvers.rhc.reference.build_reference`, from arrays.
 
-:mod:`solvers.rhc_build` spells Algorithm 1 out step by step, one vehicle and one target at a time;
+:mod:`solvers.rhc.reference` spells Algorithm 1 out step by step, one vehicle and one target at a time;
 it is the reference. This module computes the same subproblem, bit for bit, with the per-vehicle and
 per-pair Python loops replaced by array operations over all vehicles, points and pairs at once:
 
 - the horizon points of a vehicle whose ball ends on its own edge (most of them, since ``H_k`` is
   the least travel time to any target) are computed for all such vehicles together; the others go
-  through :func:`~solvers.rhc_build.horizon_points`;
+  through :func:`~solvers.rhc.horizon.horizon_points`;
 - the active target sets are integer codes ``(vehicle, kind, row)``; their union, order and the
   fallback are sorts and masks, not Python sets of tuples;
 - ``r``, ``τ̂``, the held-pickup charges and the idle options are computed for every pair at once,
   with the same floating-point operations in the same order as the scalar reference;
 - a pair whose future set holds nothing besides its own target has ``F = 0`` without a walk; only
-  the others walk :func:`~solvers.rhc_build.future_route`;
+  the others walk :func:`~solvers.rhc.routes.future_route`;
 - what only logs and tests read (the sets by vehicle id, the routes, the points as
   :class:`~rsopt.core.network.Point`) is assembled on first access.
 
@@ -30,25 +30,13 @@ import numpy as np
 from rsopt.core.model import Stop
 from rsopt.core.network import Point
 from rsopt.core.tolerance import tolerances
-from solvers.rhc_build import (
-    _DROP,
-    _PICK,
-    _ROW_CHUNK,
-    ZERO_M,
-    BuildInfo,
-    Context,
-    RouteStep,
-    Target,
-    _ends_of,
-    _own_drop_values,
-    future_owner,
-    out_degrees,
-    planning_horizon,
-    point_terms,
-    point_values,
-    priority_ranks,
-)
-from solvers.rhc_params import RHCParams
+from solvers.rhc.active import ROW_CHUNK
+from solvers.rhc.context import DROP, PICK, Context, Target, ends_of
+from solvers.rhc.horizon import ZERO_M, out_degrees, planning_horizon
+from solvers.rhc.info import BuildInfo
+from solvers.rhc.params import RHCParams
+from solvers.rhc.routes import RouteStep, future_owner, priority_ranks
+from solvers.rhc.values import own_drop_values, point_terms, point_values
 from solvers.subproblem import Subproblem
 
 _SNAP = 1e-9  # meters: rsopt.core.network's snap of an offset to the junction at an edge end
@@ -60,7 +48,7 @@ class ActivePairs:
     Pairs are in the canonical order: by vehicle index, drops before picks, rows ascending (rows
     ascend with passenger id within a vehicle's drops and among the waiting). ``points`` and ``raw``
     are kept as arrays too and listed per vehicle on first access, as
-    :class:`~solvers.rhc_build.ActiveSets` lists them.
+    :class:`~solvers.rhc.active.ActiveSets` lists them.
     """
 
     def __init__(self, ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.ndarray,
@@ -118,7 +106,7 @@ def horizon_point_arrays(ctx: Context, H: float, need: np.ndarray) -> tuple[np.n
     """The horizon points of the vehicles ``need`` (ascending indices) as arrays, grouped by vehicle.
 
     Returns ``(owner, node, edge, offset)``; each vehicle's points in the order of
-    :func:`~solvers.rhc_build.horizon_points`. Vehicles whose ball ends on their own edge get the
+    :func:`~solvers.rhc.horizon.horizon_points`. Vehicles whose ball ends on their own edge get the
     one point ahead at once; a radius that is not positive and finite gives the vehicle's position.
     """
     net = ctx.net
@@ -155,7 +143,7 @@ def horizon_point_arrays(ctx: Context, H: float, need: np.ndarray) -> tuple[np.n
 
 
 def _frontiers(ctx: Context, ks: np.ndarray, radius: np.ndarray, tol: np.ndarray) -> tuple[np.ndarray, ...]:
-    """:func:`~solvers.rhc_build.horizon_points` of the vehicles ``ks`` whose ball leaves their edge, together.
+    """:func:`~solvers.rhc.horizon.horizon_points` of the vehicles ``ks`` whose ball leaves their edge, together.
 
     Junctions at distance ``radius`` (within ``tol``), the point of every edge the frontier crosses
     (snapped as :meth:`~rsopt.core.network.RoadNetwork.edge_point` snaps), dead ends inside the ball;
@@ -204,7 +192,7 @@ def _frontiers(ctx: Context, ks: np.ndarray, radius: np.ndarray, tol: np.ndarray
 
 # ============================================================================ active target sets
 def active_pairs(ctx: Context, H: float, *, sticky: bool, own_drop: bool) -> ActivePairs:
-    """:func:`~solvers.rhc_build.active_targets`, for all vehicles at once."""
+    """:func:`~solvers.rhc.active.active_targets`, for all vehicles at once."""
     a, w, o = ctx.n_vehicles, ctx.n_waiting, len(ctx.onb_id)
     codes = _Codes(ctx)
     empty = np.zeros(0, dtype=np.int64)
@@ -215,7 +203,7 @@ def active_pairs(ctx: Context, H: float, *, sticky: bool, own_drop: bool) -> Act
         pts = horizon_point_arrays(ctx, H, need)
         raw_code, fb_code = _score(ctx, H, pts, codes)
         rv, rk, _ = codes.decode(raw_code)
-        keep = (rk == _DROP) | ctx.can_pick[rv]
+        keep = (rk == DROP) | ctx.can_pick[rv]
         feas_code = raw_code[keep]
         # Vehicles in need without a feasible argmax take the fallback (the argmax over their drops).
         has = np.zeros(a, dtype=bool)
@@ -225,22 +213,22 @@ def active_pairs(ctx: Context, H: float, *, sticky: bool, own_drop: bool) -> Act
     parts = [feas_code]
     # Zero-distance feasible targets join directly.
     zk, zw = np.nonzero((ctx.d_vw <= ZERO_M) & ctx.can_pick[:, None])
-    parts.append(codes.encode(zk, np.full(len(zk), _PICK), zw))
+    parts.append(codes.encode(zk, np.full(len(zk), PICK), zw))
     zo = np.flatnonzero(ctx.d_vo <= ZERO_M)
-    parts.append(codes.encode(ctx.onb_veh[zo], np.full(len(zo), _DROP), zo))
+    parts.append(codes.encode(ctx.onb_veh[zo], np.full(len(zo), DROP), zo))
     if sticky:
         parts.append(_sticky_codes(ctx, codes))
     code = np.unique(np.concatenate(parts))
     if own_drop and o:
         pv, pk, _ = codes.decode(code)
         has_drop = np.zeros(a, dtype=bool)
-        has_drop[pv[pk == _DROP]] = True
+        has_drop[pv[pk == DROP]] = True
         lacking = np.flatnonzero((ctx.load > 0) & ~has_drop)
         if len(lacking):
             t_own = ctx.t + H if math.isfinite(H) else ctx.t
-            rows = _best_own_drops(ctx, lacking, _own_drop_values(ctx, t_own))
+            rows = _best_own_drops(ctx, lacking, own_drop_values(ctx, t_own))
             got = rows >= 0
-            code = np.unique(np.concatenate([code, codes.encode(lacking[got], np.full(int(got.sum()), _DROP),
+            code = np.unique(np.concatenate([code, codes.encode(lacking[got], np.full(int(got.sum()), DROP),
                                                                 rows[got])]))
     vehicle, kind, row = codes.decode(code)
     rv, rk, rr = codes.decode(raw_code)
@@ -254,12 +242,12 @@ def _sticky_codes(ctx: Context, codes: _Codes) -> np.ndarray:
     kind = np.fromiter((-1 if u is None else u[0] for u in ctx.veh_target), np.int64, a)
     pid = np.fromiter((-1 if u is None else u[1] for u in ctx.veh_target), np.int64, a)
     row = np.full(a, -1, dtype=np.int64)
-    pick = np.flatnonzero((kind == _PICK) & ctx.can_pick)
+    pick = np.flatnonzero((kind == PICK) & ctx.can_pick)
     if len(pick) and ctx.n_waiting:
         w = np.minimum(np.searchsorted(ctx.wait_id, pid[pick]), ctx.n_waiting - 1)
         ok = (ctx.wait_id[w] == pid[pick]) & np.isfinite(ctx.d_vw[pick, w])
         row[pick[ok]] = w[ok]
-    drop = np.flatnonzero(kind == _DROP)
+    drop = np.flatnonzero(kind == DROP)
     if len(drop):
         o = np.array([ctx.onb_row.get(i, -1) for i in pid[drop].tolist()], dtype=np.int64)
         ok = o >= 0
@@ -289,13 +277,13 @@ def _score(ctx: Context, H: float, pts: tuple[np.ndarray, ...], codes: _Codes) -
     owner, node, edge, off = pts
     cmax = ctx.d_oo.shape[1]
     at = point_terms(ctx, ctx.t + H)
-    step = max(1, _ROW_CHUNK // max(1, ctx.n_waiting + cmax))
+    step = max(1, ROW_CHUNK // max(1, ctx.n_waiting + cmax))
     raw: list[np.ndarray] = []
     fb: list[np.ndarray] = []
     for lo in range(0, len(owner), step):
         sl = slice(lo, lo + step)
         fv = owner[sl]
-        vdrop, vpick, orow = point_values(ctx, fv, _ends_of(ctx.net, node[sl], edge[sl], off[sl]), at)
+        vdrop, vpick, orow = point_values(ctx, fv, ends_of(ctx.net, node[sl], edge[sl], off[sl]), at)
         raw.append(_ties(np.concatenate([vdrop, vpick], axis=1), fv, cmax, orow, codes))
         nopick = ~ctx.can_pick[fv]
         if nopick.any() and cmax:
@@ -305,7 +293,7 @@ def _score(ctx: Context, H: float, pts: tuple[np.ndarray, ...], codes: _Codes) -
 
 
 def _ties(m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, codes: _Codes) -> np.ndarray:
-    """Codes of the targets within the tie tolerance of each row's maximum (as ``_collect_ties``)."""
+    """Codes of the targets within the tie tolerance of each row's maximum (as ``solvers.rhc.active`` keeps them)."""
     if m.shape[1] == 0:
         return np.zeros(0, dtype=np.int64)
     best = m.max(axis=1)
@@ -316,25 +304,25 @@ def _ties(m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, codes: _Co
     row = c_idx - cmax
     if cmax:
         row = np.where(is_drop, orow[r_idx, np.minimum(c_idx, cmax - 1)], row)
-    return codes.encode(fv[r_idx], np.where(is_drop, _DROP, _PICK), row)
+    return codes.encode(fv[r_idx], np.where(is_drop, DROP, PICK), row)
 
 
 # ============================================================================ the subproblem
 def _discounts(delta: np.ndarray, length: float) -> np.ndarray:
-    """``λ(Δ)`` elementwise, with :func:`math.exp` as the scalar :func:`~solvers.rhc_build.discount`."""
+    """``λ(Δ)`` elementwise, with :func:`math.exp` as the scalar :func:`~solvers.rhc.values.discount`."""
     if math.isinf(length):
         return np.ones(len(delta))
     return np.array([math.exp(-d / length) for d in delta.tolist()], dtype=np.float64)
 
 
 def build_fast(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
-    """:func:`~solvers.rhc_build.build_subproblem` on a context, vectorized; the same subproblem bit for bit."""
+    """:func:`~solvers.rhc.reference.build_reference` on a context, vectorized; the same subproblem bit for bit."""
     H = planning_horizon(ctx)
     act = active_pairs(ctx, H, sticky=params.sticky_target, own_drop=params.loaded_never_idle)
     ranks, _ = priority_ranks(ctx, params.b, params.gamma)
     owner = future_owner(ctx, ranks)
     pv, pk, pr = act.vehicle, act.kind, act.row
-    is_pick = pk == _PICK
+    is_pick = pk == PICK
     wr = np.where(is_pick, pr, 0)  # a row index valid in the waiting tables (read only where is_pick)
     orw = np.where(is_pick, 0, pr)
     n = len(pv)
@@ -385,15 +373,15 @@ def build_fast(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
 def _target_dist(ctx: Context, ka: np.ndarray, ra: np.ndarray, kb: np.ndarray, rb: np.ndarray) -> np.ndarray:
     """``d(c_a, c_b)`` elementwise for targets given as (kind, row) arrays; drop-drop within one vehicle."""
     out = np.empty(len(ka))
-    for a_kind, b_kind in ((_PICK, _PICK), (_PICK, _DROP), (_DROP, _PICK), (_DROP, _DROP)):
+    for a_kind, b_kind in ((PICK, PICK), (PICK, DROP), (DROP, PICK), (DROP, DROP)):
         m = (ka == a_kind) & (kb == b_kind)
         if not m.any():
             continue
         x, y = ra[m], rb[m]
-        if a_kind == _PICK:
-            out[m] = ctx.d_ww[x, y] if b_kind == _PICK else ctx.d_wo[x, y]
+        if a_kind == PICK:
+            out[m] = ctx.d_ww[x, y] if b_kind == PICK else ctx.d_wo[x, y]
         else:
-            out[m] = ctx.d_ow[x, y] if b_kind == _PICK else ctx.d_oo[x, y - ctx.onb_start[ctx.onb_veh[x]]]
+            out[m] = ctx.d_ow[x, y] if b_kind == PICK else ctx.d_oo[x, y - ctx.onb_start[ctx.onb_veh[x]]]
     return out
 
 
@@ -402,12 +390,13 @@ _Step = tuple[Target, float, int, float, float]  # a route step: target, τ, loa
 
 def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.ndarray, tau0: np.ndarray,
                 futures: dict[int, tuple[Target, ...]]) -> tuple[np.ndarray, list[list[_Step]]]:
-    """:func:`~solvers.rhc_build.future_route` of many pairs at once, one route step for all per round.
+    """:func:`~solvers.rhc.routes.future_route` of many pairs at once, one route step for all per round.
 
     Each round scores, for every pair still under way with two or more eligible targets, every
     eligible target's ``V̄`` in the simulated state (the same operations in the same order as the
-    scalar ``_vbar_sim``, elementwise), takes the argmax (ties within the tolerance: the lowest
-    canonical key), and moves. ``tau0`` is each pair's ``τ̂``. Returns ``F`` and the steps per pair.
+    scalar :func:`~solvers.rhc.values.simulated_vbar`, elementwise), takes the argmax (ties within the
+    tolerance: the lowest canonical key), and moves. ``tau0`` is each pair's ``τ̂``. Returns ``F`` and
+    the steps per pair.
     """
     n = len(vehicle)
     m_code = max(ctx.n_waiting, len(ctx.onb_id), 1)
@@ -420,15 +409,15 @@ def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.nda
             tk[c, : len(rest)], tr[c, : len(rest)] = zip(*rest, strict=True)
     alive = tk >= 0
     cap = ctx.cap[vehicle]
-    load = ctx.load[vehicle] + np.where(kind == _PICK, 1, -1)
+    load = ctx.load[vehicle] + np.where(kind == PICK, 1, -1)
     cmax = ctx.d_oo.shape[1]
     slot_row = ctx.onb_start[vehicle][:, None] + np.arange(cmax)[None, :]
     ob = np.arange(cmax)[None, :] < ctx.load[vehicle][:, None]  # the onboard slots still on board
-    ob &= ~((kind == _DROP)[:, None] & (slot_row == row[:, None]))
+    ob &= ~((kind == DROP)[:, None] & (slot_row == row[:, None]))
     slot_row = np.where(ob, slot_row, 0)
     removed = np.full((n, 1 + cap.max(initial=0)), -1, dtype=np.int64)
-    removed[:, 0] = np.where(kind == _PICK, row, -1)
-    n_removed = np.where(kind == _PICK, 1, 0)
+    removed[:, 0] = np.where(kind == PICK, row, -1)
+    n_removed = np.where(kind == PICK, 1, 0)
     pos_k, pos_r = kind.copy(), row.copy()
     tau = tau0.copy()
     total = np.zeros(n)
@@ -443,7 +432,7 @@ def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.nda
     px_o = ctx.prox(np.take_along_axis(ctx.d_ow, ctx.nb_o, axis=1))
     with np.errstate(invalid="ignore"):  # a route into a dead end has τ = inf: as in the scalar walk, no warning
         while True:
-            elig = alive & ((tk == _DROP) | (load < cap)[:, None])
+            elig = alive & ((tk == DROP) | (load < cap)[:, None])
             count = elig.sum(axis=1)
             go = np.flatnonzero(count > 0)
             if len(go) == 0:
@@ -455,7 +444,7 @@ def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.nda
                 ec = multi[ec]
                 hk, hr = tk[ec, ej], tr[ec, ej]
                 t_e = tau[ec]
-                is_p = hk == _PICK
+                is_p = hk == PICK
                 wr = np.where(is_p, hr, 0)
                 orr = np.where(is_p, 0, hr)
                 age = np.empty(len(ec))
@@ -505,7 +494,7 @@ def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.nda
             th_k, th_r = tk[go, theta_j], tr[go, theta_j]
             tau[go] = tau[go] + _target_dist(ctx, pos_k[go], pos_r[go], th_k, th_r) / speed[go]
             lam = _discounts(tau[go] - ctx.t, ctx.lam_length)
-            p = th_k == _PICK
+            p = th_k == PICK
             rew = np.empty(len(go))
             if p.any():
                 rew[p] = ctx.mu_w * (ctx.T - (tau[go][p] - ctx.phi[th_r[p]])) - ride[go][p]
@@ -537,12 +526,12 @@ def _future_lists(ctx: Context, owner: np.ndarray, vehicles: np.ndarray) -> dict
     rows = by.tolist()
     starts, loads = ctx.onb_start[vehicles].tolist(), ctx.load[vehicles].tolist()
     for k, s, ld, a, b in zip(vehicles.tolist(), starts, loads, lo, hi, strict=True):
-        out[k] = tuple([(_DROP, o) for o in range(s, s + ld)] + [(_PICK, x) for x in rows[a:b]])
+        out[k] = tuple([(DROP, o) for o in range(s, s + ld)] + [(PICK, x) for x in rows[a:b]])
     return out
 
 
 def _held_charges(ctx: Context, owner: np.ndarray) -> np.ndarray:
-    """:func:`~solvers.rhc_build.held_pickup_charges`' charge, from the owners of the waiting rows."""
+    """:func:`~solvers.rhc.routes.held_pickup_charges`' charge, from the owners of the waiting rows."""
     charge = np.zeros(ctx.n_waiting)
     rows = np.flatnonzero(owner >= 0)
     if len(rows):
@@ -554,7 +543,7 @@ def _held_charges(ctx: Context, owner: np.ndarray) -> np.ndarray:
 
 
 def _stops(pk: np.ndarray, pid: np.ndarray) -> list[Stop]:
-    return [Stop.pick(i) if g == _PICK else Stop.drop(i) for g, i in zip(pk.tolist(), pid.tolist(), strict=True)]
+    return [Stop.pick(i) if g == PICK else Stop.drop(i) for g, i in zip(pk.tolist(), pid.tolist(), strict=True)]
 
 
 def _routes(ctx: Context, pv: np.ndarray, pk: np.ndarray, pid: np.ndarray,

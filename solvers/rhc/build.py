@@ -1,0 +1,39 @@
+"""The one entry to the build of the per-event subproblem: the fast array build, or the reference when asked."""
+
+from __future__ import annotations
+
+from rsopt.core.model import Objective, StateView
+from solvers.rhc.context import Context, make_context
+from solvers.rhc.fast import build_fast
+from solvers.rhc.info import BuildInfo
+from solvers.rhc.params import RHCParams
+from solvers.rhc.reference import build_reference
+from solvers.subproblem import Subproblem
+
+
+def build_subproblem(
+    state: StateView,
+    params: RHCParams,
+    objective: Objective,
+    *,
+    ctx: Context | None = None,
+    reference: bool = False,
+) -> tuple[Subproblem, BuildInfo]:
+    """Algorithm 1, steps 1-4: the subproblem of the full solve at ``state.time`` (spec §2.2-2.7).
+
+    By default the vectorized fast path (:func:`~solvers.rhc.fast.build_fast`) computes it;
+    ``reference`` runs the straightforward steps (:func:`~solvers.rhc.reference.build_reference`)
+    instead. The equivalence tests compare the two: the same subproblem, bit for bit.
+
+    Parameters
+    ----------
+    ctx
+        The state's tables, when the caller has made them already (:func:`~solvers.rhc.context.make_context`).
+
+    Returns
+    -------
+    The :class:`~solvers.subproblem.Subproblem` (pairs in canonical order) and a :class:`BuildInfo`
+    with ``H_k``, the sets ``Φ_j``, ``F_j``, ``S_j``, ``T_{k,j}`` and every pair's simulated future route.
+    """
+    ctx = make_context(state, params, objective) if ctx is None else ctx
+    return build_reference(ctx, params) if reference else build_fast(ctx, params)

@@ -1,0 +1,332 @@
+"""The epoch's tables: the state at ``t_k`` as arrays, and the distances every step of Algorithm 1 reads.
+
+Targets are addressed by rows of two tables: the waiting passengers (``pick``, ascending id) and the
+onboard passengers (``drop``, ascending ``(vehicle, id)``). Distances between those points are
+tabulated once per epoch with numpy (:func:`make_context`); the steps (:mod:`solvers.rhc.horizon`,
+:mod:`~solvers.rhc.values`, :mod:`~solvers.rhc.active`, :mod:`~solvers.rhc.routes`) read them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from rsopt.core.errors import InputError
+from rsopt.core.model import Objective, StateView, Stop, StopKind
+from rsopt.core.network import Point, RoadNetwork
+from solvers.rhc.params import RHCParams
+
+DROP, PICK = 0, 1  # target kinds; their order is the canonical key order (spec §0)
+
+Target = tuple[int, int]  # (kind, row): a drop (onboard row) or a pick (waiting row)
+
+
+# ============================================================================ distances between points
+@dataclass(frozen=True, eq=False)
+class Ends:
+    """Where paths from and to a list of points leave and enter the junction graph."""
+
+    exit_node: np.ndarray
+    pre: np.ndarray
+    entry_node: np.ndarray
+    post: np.ndarray
+    edge: np.ndarray
+    offset: np.ndarray
+
+
+def point_ends(net: RoadNetwork, pts: Sequence[Point]) -> Ends:
+    if not len(pts):
+        return ends_of(net, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    node, edge, off = zip(*pts, strict=True)
+    return ends_of(net, np.array(node, dtype=np.int64), np.array(edge, dtype=np.int64),
+                   np.array(off, dtype=np.float64))
+
+
+def ends_of(net: RoadNetwork, node: np.ndarray, edge: np.ndarray, off: np.ndarray) -> Ends:
+    """:class:`Ends` of points given as arrays (junction, edge, offset)."""
+    n = len(node)
+    on_edge = edge >= 0
+    e = np.where(on_edge, edge, 0)
+    length = net.edge_length[e] if n else np.zeros(0)
+    return Ends(
+        exit_node=np.where(on_edge, net.edge_to[e] if n else e, node),
+        pre=np.where(on_edge, length - off, 0.0),
+        entry_node=np.where(on_edge, net.edge_from[e] if n else e, node),
+        post=np.where(on_edge, off, 0.0),
+        edge=edge,
+        offset=off,
+    )
+
+
+def sub_ends(e: Ends, idx: np.ndarray) -> Ends:
+    return Ends(e.exit_node[idx], e.pre[idx], e.entry_node[idx], e.post[idx], e.edge[idx], e.offset[idx])
+
+
+def dist_matrix(net: RoadNetwork, a: Ends, b: Ends) -> np.ndarray:
+    """``d(x, y)`` for every ``x`` of ``a`` and ``y`` of ``b`` (spec §0: no U-turns mid-edge)."""
+    out = a.pre[:, None] + net.dist[a.exit_node[:, None], b.entry_node[None, :]] + b.post[None, :]
+    same = (a.edge[:, None] >= 0) & (a.edge[:, None] == b.edge[None, :])
+    if same.any():
+        gap = b.offset[None, :] - a.offset[:, None]
+        out = np.where(same & (gap >= 0), gap, out)
+    return out
+
+
+def dist_pairs(net: RoadNetwork, a: Ends, b: Ends) -> np.ndarray:
+    """``d(x_k, y_k)`` elementwise for two equally long lists of points."""
+    out = a.pre + net.dist[a.exit_node, b.entry_node] + b.post
+    gap = b.offset - a.offset
+    return np.where((a.edge >= 0) & (a.edge == b.edge) & (gap >= 0), gap, out)
+
+
+def pair_distances(net: RoadNetwork, xs: Sequence[Point], ys: Sequence[Point]) -> np.ndarray:
+    """``d(xs[k], ys[k])`` for every ``k``, vectorized (the diagonal of ``distance_matrix``)."""
+    if len(xs) != len(ys):
+        raise ValueError("pair_distances needs two lists of equal length")
+    return dist_pairs(net, point_ends(net, xs), point_ends(net, ys))
+
+
+# ============================================================================ the state as arrays
+@dataclass(frozen=True, eq=False)
+class Context:
+    """The state at ``t_k`` as arrays, its distance tables, and the constants every step reads.
+
+    Vehicle index ``k`` is the position in ``veh_id`` (ascending ids). Waiting row ``w`` is the
+    position in ``wait_id`` (ascending). Onboard row ``o`` is the position in ``onb_id``, sorted by
+    ``(vehicle index, id)``; vehicle ``k``'s onboard rows are ``onb_start[k] : onb_start[k] + load[k]``.
+    """
+
+    t: float
+    net: RoadNetwork
+    # constants
+    mu: float
+    D: float
+    w_max: float
+    y_max: float
+    mu_w: float
+    mu_y: float
+    T: float
+    lam_length: float
+    # vehicles
+    veh_id: np.ndarray
+    veh_pos: tuple[Point, ...]
+    load: np.ndarray
+    cap: np.ndarray
+    speed: np.ndarray
+    can_pick: np.ndarray  # load < capacity and not leaving
+    veh_target: tuple[Stop | None, ...]
+    onb_start: np.ndarray
+    # waiting passengers
+    wait_id: np.ndarray
+    wait_origin: tuple[Point, ...]
+    phi: np.ndarray
+    # onboard passengers
+    onb_id: np.ndarray
+    onb_veh: np.ndarray
+    onb_dest: tuple[Point, ...]
+    rho: np.ndarray
+    # distances: vehicle -> origin, own vehicle -> destination, between target points
+    d_vw: np.ndarray  # (A, W)
+    d_vo: np.ndarray  # (O,)
+    d_ww: np.ndarray  # (W, W) origin -> origin
+    d_wo: np.ndarray  # (W, O) origin -> destination
+    d_ow: np.ndarray  # (O, W) destination -> origin
+    d_oo: np.ndarray  # (O, Cmax) destination -> destination of the same vehicle's k-th onboard
+    nb_w: np.ndarray  # (W, K) other waiting rows by (d(o_i, o_l), l)
+    nb_o: np.ndarray  # (O, K) waiting rows by (d(r_i, o_l), l)
+    wait_row: Mapping[int, int]
+    onb_row: Mapping[int, int]
+    ride_cost: np.ndarray  # (A,) ride_charge·μ_y·Ŷ_j: what a pickup's own ride is charged, undiscounted
+    # where paths from and to the vehicles, waiting origins and onboard destinations meet the graph
+    ends_v: Ends
+    ends_w: Ends
+    ends_o: Ends
+
+    @property
+    def n_vehicles(self) -> int:
+        return len(self.veh_id)
+
+    @property
+    def n_waiting(self) -> int:
+        return len(self.wait_id)
+
+    # ------------------------------------------------------------------ target helpers
+    def stop(self, g: Target) -> Stop:
+        kind, row = g
+        return Stop.drop(int(self.onb_id[row])) if kind == DROP else Stop.pick(int(self.wait_id[row]))
+
+    def key(self, g: Target) -> tuple[int, int]:
+        """The canonical key of spec §0: drops ``(0, i)`` before picks ``(1, i)``."""
+        kind, row = g
+        return (kind, int(self.onb_id[row]) if kind == DROP else int(self.wait_id[row]))
+
+    def target_of(self, k: int, stop: Stop) -> Target:
+        """The (kind, row) of ``stop`` as a target of vehicle index ``k``."""
+        i = int(stop.passenger)
+        if stop.kind is StopKind.PICK:
+            if i not in self.wait_row:
+                raise InputError(f"pick {i}: passenger {i} is not waiting")
+            return (PICK, self.wait_row[i])
+        row = self.onb_row.get(i, -1)
+        if row < 0 or int(self.onb_veh[row]) != k:
+            raise InputError(f"drop {i}: passenger {i} is not on board vehicle {int(self.veh_id[k])}")
+        return (DROP, row)
+
+    def onboard_rows(self, k: int) -> range:
+        s = int(self.onb_start[k])
+        return range(s, s + int(self.load[k]))
+
+    def dist_from_vehicle(self, k: int, g: Target) -> float:
+        kind, row = g
+        return float(self.d_vo[row]) if kind == DROP else float(self.d_vw[k, row])
+
+    def dist_between(self, a: Target, b: Target) -> float:
+        """``d(c_a, c_b)`` between two target points (drops of one vehicle only)."""
+        (ka, ra), (kb, rb) = a, b
+        if ka == PICK:
+            return float(self.d_ww[ra, rb]) if kb == PICK else float(self.d_wo[ra, rb])
+        if kb == PICK:
+            return float(self.d_ow[ra, rb])
+        return float(self.d_oo[ra, rb - int(self.onb_start[self.onb_veh[ra]])])
+
+    def feasible(self, k: int) -> list[Target]:
+        """``Φ_j`` (spec §2.2): own drops, and every waiting pickup if the vehicle can pick."""
+        out: list[Target] = [(DROP, o) for o in self.onboard_rows(k)]
+        if self.can_pick[k]:
+            out.extend((PICK, w) for w in range(self.n_waiting))
+        return out
+
+    # ------------------------------------------------------------------ value pieces
+    def prox(self, d: np.ndarray | float) -> np.ndarray:
+        """The distance term ``μ·max(0, D − d)/D`` of eq. 13-14 (clamped, A18)."""
+        return self.mu * np.maximum(0.0, self.D - np.asarray(d, dtype=np.float64)) / self.D
+
+    def age_w(self, t: float) -> np.ndarray:
+        """The waiting term ``(1 − μ)(t − φ_i)/W_max`` of every waiting passenger (not clamped)."""
+        return (1.0 - self.mu) * (t - self.phi) / self.w_max
+
+    def age_o(self, t: float) -> np.ndarray:
+        """The riding term ``(1 − μ)(t − ρ_i)/Y_max`` of every onboard passenger (not clamped)."""
+        return (1.0 - self.mu) * (t - self.rho) / self.y_max
+
+    def reward(self, g: Target, tau: float) -> float:
+        """``rew(g, τ)``: ``μ_w(T − (τ − φ))`` for a pickup, ``μ_y(T − (τ − ρ))`` for a drop-off."""
+        kind, row = g
+        if kind == PICK:
+            return self.mu_w * (self.T - (tau - float(self.phi[row])))
+        return self.mu_y * (self.T - (tau - float(self.rho[row])))
+
+
+def make_context(state: StateView, params: RHCParams, objective: Objective) -> Context:
+    """Tabulate the state at ``t_k``: positions, loads, passengers and all distances the steps read."""
+    net = state.network
+    t = float(state.time)
+    vids = sorted(state.vehicles)
+    a = len(vids)
+    # One pass over the fleet (it is read at every epoch, for every vehicle).
+    fleet = list(zip(*[(v.load, v.capacity, v.speed, v.leaving, v.position, v.onboard, v.plan)
+                      for v in map(state.vehicles.__getitem__, vids)], strict=True)) or [()] * 7
+    load = np.array(fleet[0], dtype=np.int64)
+    cap = np.array(fleet[1], dtype=np.int64)
+    speed = np.array(fleet[2], dtype=np.float64)
+    if a and not (np.all(np.isfinite(speed)) and speed.min() > 0):
+        raise InputError("RHC state: every vehicle speed must be finite and > 0")
+    n_onb = np.array([len(x) for x in fleet[5]], dtype=np.int64)
+    bad = np.flatnonzero((n_onb != load) | (load > cap))
+    if len(bad):
+        k = int(bad[0])
+        raise InputError(f"RHC state: vehicle {vids[k]} has load {load[k]} but {n_onb[k]} on board")
+    leaving = np.array(fleet[3], dtype=bool)
+    can_pick = (load < cap) & ~leaving
+    veh_pos: tuple[Point, ...] = tuple(fleet[4])
+
+    wids = sorted(state.waiting)
+    wait = [state.waiting[i] for i in wids]
+    phi = np.array([p.request_time for p in wait], dtype=np.float64)
+    worig = tuple(p.origin for p in wait)
+
+    onb_veh = np.repeat(np.arange(a, dtype=np.int64), load)  # rows by (vehicle index, id)
+    onb_ids = [int(i) for ob in fleet[5] for i in sorted(ob)]
+    onb_id = np.array(onb_ids, dtype=np.int64)
+    passengers = [state.onboard.get(i) for i in onb_ids]
+    for i, p in zip(onb_ids, passengers, strict=True):
+        if p is None or p.destination is None:
+            raise InputError(f"RHC state: onboard passenger {i} has no known destination")
+    odest: list[Point] = [p.destination for p in passengers]  # type: ignore[union-attr,misc]
+    rho = np.array([p.pickup_time for p in passengers], dtype=np.float64)  # type: ignore[union-attr]
+    if len(onb_ids) and not np.all(np.isfinite(rho)):
+        raise InputError("RHC state: an onboard passenger has no pickup time")
+    onb_start = np.concatenate([[0], np.cumsum(load)[:-1]]).astype(np.int64) if a else np.zeros(0, np.int64)
+
+    ev = point_ends(net, veh_pos)
+    ew = point_ends(net, worig)
+    eo = point_ends(net, odest)
+    d_vw = dist_matrix(net, ev, ew)
+    if len(onb_ids):
+        d_vo = dist_pairs(net, sub_ends(ev, onb_veh), eo)
+    else:
+        d_vo = np.zeros(0)
+    d_ww = dist_matrix(net, ew, ew)
+    d_wo = dist_matrix(net, ew, eo)
+    d_ow = dist_matrix(net, eo, ew)
+    cmax = int(load.max()) if a else 0
+    d_oo = np.full((len(onb_ids), cmax), np.inf)
+    if len(onb_ids) and cmax:
+        counts = load[onb_veh]
+        rows = np.repeat(np.arange(len(onb_ids)), counts)
+        local = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)  # 0..load-1 per row
+        cols = onb_start[onb_veh[rows]] + local
+        d_oo[rows, local] = dist_pairs(net, sub_ends(eo, rows), sub_ends(eo, cols))
+
+    # Look-ahead sets R need the n <= C+1 nearest pickups, and a future route removes at most C of
+    # them from the pool: 2C+2 neighbours per target are always enough.
+    c_all = int(cap.max()) if a else 1
+    k_nb = 2 * c_all + 2
+    w = len(wids)
+    if w > 1:
+        order = np.argsort(d_ww, axis=1, kind="stable")  # ties by id: columns are in ascending id
+        nb_w = order[order != np.arange(w)[:, None]].reshape(w, w - 1)[:, :k_nb]
+    else:
+        nb_w = np.zeros((w, 0), dtype=np.int64)
+    nb_o = np.argsort(d_ow, axis=1, kind="stable")[:, :k_nb] if w else np.zeros((len(onb_ids), 0), np.int64)
+
+    D = params.distance_scale(net)
+    ride_cost = np.zeros(a)
+    if params.ride_charge > 0 and a:
+        ride_cost = params.ride_charge * objective.mu_y * mean_ride_m(state, D) / speed
+
+    return Context(
+        t=t, net=net, mu=params.mu, D=D, w_max=objective.w_max,
+        y_max=objective.y_max, mu_w=objective.mu_w, mu_y=objective.mu_y, T=objective.horizon_T,
+        lam_length=params.discount_length(objective),
+        veh_id=np.array(vids, dtype=np.int64), veh_pos=veh_pos, load=load, cap=cap, speed=speed,
+        can_pick=can_pick, veh_target=tuple(p[0] if p else None for p in fleet[6]), onb_start=onb_start,
+        wait_id=np.array(wids, dtype=np.int64), wait_origin=worig, phi=phi,
+        onb_id=onb_id, onb_veh=onb_veh, onb_dest=tuple(odest), rho=rho,
+        d_vw=d_vw, d_vo=d_vo, d_ww=d_ww, d_wo=d_wo, d_ow=d_ow, d_oo=d_oo, nb_w=nb_w, nb_o=nb_o,
+        wait_row=dict(zip(map(int, wids), range(len(wids)), strict=True)),
+        onb_row=dict(zip(onb_ids, range(len(onb_ids)), strict=True)),
+        ride_cost=ride_cost, ends_v=ev, ends_w=ew, ends_o=eo,
+    )
+
+
+def mean_ride_m(state: StateView, D: float) -> float:
+    """The mean direct ride ``d(o_i, r_i)`` of the passengers on board the fleet, in meters; ``D/2`` if none.
+
+    The estimate of an unknown ride for ``ride_charge`` (A31): destinations are revealed at pickup
+    (A17), so the rides in progress are the sample at hand. Passengers on board are more often the
+    long rides (they stay on board longer), so it errs long.
+    """
+    starts: list[Point] = []
+    ends: list[Point] = []
+    for p in state.onboard.values():
+        if p.destination is not None:
+            starts.append(p.origin)
+            ends.append(p.destination)
+    if not starts:
+        return D / 2.0
+    d = pair_distances(state.network, starts, ends)
+    d = d[np.isfinite(d)]
+    return float(d.mean()) if len(d) else D / 2.0
