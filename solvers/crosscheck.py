@@ -21,11 +21,13 @@ from typing import Any
 
 import numpy as np
 
+import instances
 from rsopt.core.errors import InputError
 from rsopt.core.model import Objective
 from rsopt.core.params import as_dict, configure
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import simulate
+from solvers.random_subproblems import save_cases
 from solvers.registry import load_solvers
 from solvers.rhc import PRESETS, RHCParams, RHCPolicy, preset
 from solvers.subproblem import RewardMode, Solution, SolveStatus, Subproblem, SubproblemSolver, SubproblemTooLarge
@@ -140,8 +142,6 @@ def _pct(x: list[float], q: float) -> float | None:
 
 
 def cmd_crosscheck(args: argparse.Namespace) -> int:
-    import instances
-
     # Every option is checked before the first run: a bad one is refused in a moment, not after minutes.
     if args.cases < 1:
         raise InputError(f"--cases {args.cases} is not >= 1")
@@ -157,8 +157,6 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
     cases, origin = capture(inst, args.cases, args.seed, vehicles=args.vehicles, params=params)
     capture_s = time.perf_counter() - t0
     if save is not None:
-        from solvers.random_subproblems import save_cases
-
         small = [c for c in cases if c.joint_choices <= args.save_max_joint]
         try:
             save_cases(save, [dataclasses.replace(c, reward_mode=m) for m in modes for c in small])

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from rsopt.core.errors import InputError
+from rsopt.experiment.files import atomic_path
 from solvers.subproblem import RewardMode, Subproblem
 
 #: An option as ``(kind, passenger, r, F, tau)``: kind 0 = drop, 1 = pick.
@@ -218,8 +219,6 @@ def save_cases(path: str | Path, problems: Sequence[Subproblem]) -> None:
     for name in _FIELDS:
         parts = [getattr(p, name) for p in problems]
         arrays[name] = np.concatenate(parts) if parts else np.zeros(0)
-    from rsopt.experiment.files import atomic_path
-
     with atomic_path(Path(path)) as tmp, open(tmp, "wb") as fh:  # never half a file (SIGKILL)
         np.savez_compressed(fh, allow_pickle=False, **arrays)
 

@@ -38,6 +38,7 @@ from rsopt.core.model import (
     round_time,
 )
 from rsopt.core.params import as_dict, configure
+from solvers.registry import load_solvers
 from solvers.rhc.build import build_subproblem
 from solvers.rhc.context import make_context
 from solvers.rhc.horizon import wake_horizon
@@ -55,8 +56,7 @@ METHOD_NAMES = {"enum": "rhc-enum", "milp": "rhc-milp", "fast": "rhc"}
 
 
 def _registered_solvers() -> dict[str, Callable[..., SubproblemSolver]]:
-    from solvers.registry import load_solvers
-
+    # One seam for the tests, which replace the registry here to fake an uninstalled or failing solver.
     return dict(load_solvers())
 
 
