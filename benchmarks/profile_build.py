@@ -77,7 +77,7 @@ def main() -> None:
     ranks, _ = priority_ranks(ctx, CHOSEN.b, CHOSEN.gamma)
     owner = future_owner(ctx, ranks)
     pv, pk, pr = act.vehicle, act.kind, act.row
-    futures = fast._future_lists(ctx, owner, np.unique(pv))
+    futures = fast.future_lists(ctx, owner, np.unique(pv))
     walk = np.array([c for c in range(len(pv)) if any(h != (int(pk[c]), int(pr[c])) for h in futures[int(pv[c])])],
                     dtype=np.int64)
     policy._objective = obj
@@ -94,7 +94,7 @@ def main() -> None:
     row("build_fast", lambda: fast.build_fast(ctx, CHOSEN))
     row("  active_pairs", lambda: fast.active_pairs(ctx, H, sticky=True, own_drop=True))
     row("    horizon points", lambda: fast.horizon_point_arrays(ctx, H, need))
-    row("    V-bar at the points", lambda: fast._score(ctx, H, pts, fast._Codes(ctx)))
+    row("    V-bar at the points", lambda: fast.score_points(ctx, H, pts, fast.PairCodes(ctx)))
     row("  priority ranks + cascade", lambda: future_owner(ctx, priority_ranks(ctx, CHOSEN.b, CHOSEN.gamma)[0]))
     if len(walk):
         row("  walk_routes", lambda: fast.walk_routes(ctx, pv[walk], pk[walk], pr[walk], sp.tau[walk], futures))

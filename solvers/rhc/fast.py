@@ -86,7 +86,7 @@ def _group(keys: Iterable[int], vehicle: np.ndarray, kind: np.ndarray, row: np.n
 
 
 # ============================================================================ pair codes
-class _Codes:
+class PairCodes:
     """``(vehicle, kind, row)`` as one integer whose order is the canonical pair order."""
 
     def __init__(self, ctx: Context) -> None:
@@ -194,14 +194,14 @@ def _frontiers(ctx: Context, ks: np.ndarray, radius: np.ndarray, tol: np.ndarray
 def active_pairs(ctx: Context, H: float, *, sticky: bool, own_drop: bool) -> ActivePairs:
     """:func:`~solvers.rhc.active.active_targets`, for all vehicles at once."""
     a, w, o = ctx.n_vehicles, ctx.n_waiting, len(ctx.onb_id)
-    codes = _Codes(ctx)
+    codes = PairCodes(ctx)
     empty = np.zeros(0, dtype=np.int64)
     need = np.flatnonzero((ctx.load > 0) | (ctx.can_pick & (w > 0)))
     pts: tuple[np.ndarray, ...] = (empty, empty, empty, np.zeros(0))
     raw_code = feas_code = empty
     if math.isfinite(H) and len(need):
         pts = horizon_point_arrays(ctx, H, need)
-        raw_code, fb_code = _score(ctx, H, pts, codes)
+        raw_code, fb_code = score_points(ctx, H, pts, codes)
         rv, rk, _ = codes.decode(raw_code)
         keep = (rk == DROP) | ctx.can_pick[rv]
         feas_code = raw_code[keep]
@@ -236,7 +236,7 @@ def active_pairs(ctx: Context, H: float, *, sticky: bool, own_drop: bool) -> Act
     return ActivePairs(ctx, vehicle, kind, row, (scored, rv, rk, rr), pts)  # type: ignore[arg-type]
 
 
-def _sticky_codes(ctx: Context, codes: _Codes) -> np.ndarray:
+def _sticky_codes(ctx: Context, codes: PairCodes) -> np.ndarray:
     """The current target of every vehicle, where it is in ``Φ_j`` and reachable (A12)."""
     a = ctx.n_vehicles
     kind = np.fromiter((-1 if u is None else u[0] for u in ctx.veh_target), np.int64, a)
@@ -272,7 +272,8 @@ def _best_own_drops(ctx: Context, vehicles: np.ndarray, values: np.ndarray) -> n
     return np.where(ok, rows[np.arange(len(vehicles)), first], -1)
 
 
-def _score(ctx: Context, H: float, pts: tuple[np.ndarray, ...], codes: _Codes) -> tuple[np.ndarray, np.ndarray]:
+def score_points(ctx: Context, H: float, pts: tuple[np.ndarray, ...], codes: PairCodes,
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """``V̄`` at every horizon point; the codes of the raw argmax pairs and of the drop-only fallback."""
     owner, node, edge, off = pts
     cmax = ctx.d_oo.shape[1]
@@ -292,7 +293,7 @@ def _score(ctx: Context, H: float, pts: tuple[np.ndarray, ...], codes: _Codes) -
     return (np.unique(np.concatenate(raw)) if raw else empty, np.unique(np.concatenate(fb)) if fb else empty)
 
 
-def _ties(m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, codes: _Codes) -> np.ndarray:
+def _ties(m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, codes: PairCodes) -> np.ndarray:
     """Codes of the targets within the tie tolerance of each row's maximum (as ``solvers.rhc.active`` keeps them)."""
     if m.shape[1] == 0:
         return np.zeros(0, dtype=np.int64)
@@ -346,7 +347,7 @@ def build_fast(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
     steps_of: dict[int, list[_Step]] = {}
     if len(walk):
         F[walk], steps = walk_routes(ctx, pv[walk], pk[walk], pr[walk], tau[walk],
-                                     _future_lists(ctx, owner, np.unique(pv[walk])))
+                                     future_lists(ctx, owner, np.unique(pv[walk])))
         steps_of = dict(zip(walk.tolist(), steps, strict=True))
     if params.exclusive_future and ctx.n_waiting:
         charge = _held_charges(ctx, owner)
@@ -364,7 +365,7 @@ def build_fast(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
         vehicles=ctx.veh_id, pair_vehicle=pv.astype(np.int64), pair_kind=pk.astype(np.int64),
         pair_passenger=pid.astype(np.int64), r=r, F=F, tau=tau, reward_mode=params.mode, idle=idle,
     )
-    fut = functools.partial(_future_lists, ctx, owner, np.arange(ctx.n_vehicles))
+    fut = functools.partial(future_lists, ctx, owner, np.arange(ctx.n_vehicles))
     routes = functools.partial(_routes, ctx, pv, pk, pid, steps_of)
     taus = functools.partial(_taus, ctx, pv, pk, pid, tau)
     return sp, BuildInfo(ctx.t, H, ctx, act, fut, ranks, routes, taus)  # type: ignore[arg-type]
@@ -515,7 +516,7 @@ def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.nda
     return total, steps
 
 
-def _future_lists(ctx: Context, owner: np.ndarray, vehicles: np.ndarray) -> dict[int, tuple[Target, ...]]:
+def future_lists(ctx: Context, owner: np.ndarray, vehicles: np.ndarray) -> dict[int, tuple[Target, ...]]:
     """``T_{k,j}`` of the given vehicles: own drops, then the owned pickups in ascending row."""
     out: dict[int, tuple[Target, ...]] = {}
     held = np.flatnonzero(owner >= 0)
