@@ -1,5 +1,8 @@
 """The event-driven RHC controller of Chen & Cassandras (paper §IV, spec §2), by the steps of Algorithm 1.
 
+Every step is a function of a :class:`~solvers.rhc.context.Context` (the state at ``t_k`` as arrays,
+with its distance tables and the parameters), so each can be tested on its own. The modules:
+
 - :mod:`~solvers.rhc.params`: :class:`RHCParams` and the presets :data:`CHOSEN`, :data:`PAPER`;
 - :mod:`~solvers.rhc.context`: the state at ``t_k`` as arrays and its distance tables;
 - :mod:`~solvers.rhc.horizon`: step 1 and 2a, ``H_k`` and the horizon points ``F_j``;

@@ -37,6 +37,7 @@ class Ends:
 
 
 def point_ends(net: RoadNetwork, pts: Sequence[Point]) -> Ends:
+    """:class:`Ends` of a list of points."""
     if not len(pts):
         return ends_of(net, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     node, edge, off = zip(*pts, strict=True)
@@ -61,6 +62,7 @@ def ends_of(net: RoadNetwork, node: np.ndarray, edge: np.ndarray, off: np.ndarra
 
 
 def sub_ends(e: Ends, idx: np.ndarray) -> Ends:
+    """The rows ``idx`` of ``e``."""
     return Ends(e.exit_node[idx], e.pre[idx], e.entry_node[idx], e.post[idx], e.edge[idx], e.offset[idx])
 
 
