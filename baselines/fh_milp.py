@@ -35,8 +35,8 @@ from rsopt.core.errors import InputError
 from rsopt.core.model import Decision, Event, Objective, Plan, RunSetup, StateView, Stop, StopKind, round_time
 from rsopt.core.native import start_highs_quietly
 from rsopt.core.params import as_dict, configure
+from rsopt.core.status import SolveStatus
 from rsopt.core.tolerance import tolerance, tolerances
-from solvers.subproblem import SolveStatus
 
 start_highs_quietly()
 

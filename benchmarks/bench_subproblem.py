@@ -31,9 +31,10 @@ from pathlib import Path
 import numpy as np
 
 import solvers.assignment as assignment
+from rsopt.core.status import SolveStatus
 from solvers.random_subproblems import fleet_subproblem
 from solvers.registry import load_solvers
-from solvers.subproblem import SolveStatus, Subproblem, SubproblemSolver, SubproblemTooLarge
+from solvers.subproblem import Subproblem, SubproblemSolver, SubproblemTooLarge
 
 INSTANCES = {8: 30, 38: 30, 100: 20, 300: 12, 1000: 8}
 

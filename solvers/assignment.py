@@ -30,11 +30,11 @@ import scipy.sparse as sp
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
+from rsopt.core.status import SolveStatus
 from solvers.subproblem import (
     FREE,
     RewardMode,
     Solution,
-    SolveStatus,
     Subproblem,
     lexmin_by_fixing,
     register_solver,

@@ -26,11 +26,12 @@ from rsopt.core.errors import InputError
 from rsopt.core.model import Objective
 from rsopt.core.params import as_dict, configure
 from rsopt.core.records import StopRule
+from rsopt.core.status import SolveStatus
 from rsopt.engines.builtin import simulate
 from solvers.random_subproblems import save_cases
 from solvers.registry import load_solvers
 from solvers.rhc import PRESETS, RHCParams, RHCPolicy, preset
-from solvers.subproblem import RewardMode, Solution, SolveStatus, Subproblem, SubproblemSolver, SubproblemTooLarge
+from solvers.subproblem import RewardMode, Solution, Subproblem, SubproblemSolver, SubproblemTooLarge
 
 VALUE_RTOL = 1e-7
 

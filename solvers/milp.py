@@ -31,10 +31,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from rsopt.core.native import start_highs_quietly
+from rsopt.core.status import SolveStatus
 from solvers.subproblem import (
     RewardMode,
     Solution,
-    SolveStatus,
     Subproblem,
     lexmin_by_fixing,
     register_solver,

@@ -21,6 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from rsopt.core.errors import InputError
+from rsopt.core.status import SolveStatus
 from rsopt.core.tolerance import tolerance
 
 
@@ -29,15 +30,6 @@ class RewardMode(str, Enum):
 
     R2 = "r2"
     R1 = "r1"
-
-
-class SolveStatus(str, Enum):
-    """The project's own solver status; a solver maps its native status here where it enters."""
-
-    OPTIMAL = "optimal"
-    INFEASIBLE = "infeasible"
-    TOO_LARGE = "too_large"
-    ERROR = "error"
 
 
 class SubproblemTooLarge(InputError):

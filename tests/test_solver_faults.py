@@ -15,9 +15,10 @@ from rsopt.cli import main
 from rsopt.core.metrics import passenger_table, summarize
 from rsopt.core.model import Objective
 from rsopt.core.records import RunResult, StopRule
+from rsopt.core.status import SolveStatus
 from rsopt.engines.builtin import simulate
 from solvers.rhc import CHOSEN, RHCPolicy
-from solvers.subproblem import Solution, SolveStatus, Subproblem
+from solvers.subproblem import Solution, Subproblem
 
 OBJ = Objective()
 

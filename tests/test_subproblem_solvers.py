@@ -25,6 +25,7 @@ import solvers.assignment as assignment
 import solvers.enumeration as enumeration
 import solvers.milp as milp
 from rsopt.core.errors import InputError
+from rsopt.core.status import SolveStatus
 from rsopt.core.tolerance import tolerance
 from solvers.assignment import AssignmentSolver, r1_candidate_values
 from solvers.enumeration import EnumerationSolver
@@ -38,7 +39,7 @@ from solvers.random_subproblems import (
     subproblem_from_options,
 )
 from solvers.registry import load_solvers
-from solvers.subproblem import FREE, RewardMode, SolveStatus, Subproblem, SubproblemTooLarge
+from solvers.subproblem import FREE, RewardMode, Subproblem, SubproblemTooLarge
 
 SOLVERS = load_solvers()
 NAMES = sorted(SOLVERS)

@@ -38,13 +38,14 @@ from rsopt.core.model import (
     round_time,
 )
 from rsopt.core.params import as_dict, configure
+from rsopt.core.status import SolveStatus
 from solvers.registry import load_solvers
 from solvers.rhc.build import build_subproblem
 from solvers.rhc.context import make_context
 from solvers.rhc.horizon import wake_horizon
 from solvers.rhc.params import CHOSEN, PAPER, RHCParams
 from solvers.rhc.threshold import threshold_rule
-from solvers.subproblem import Solution, SolveStatus, SubproblemSolver
+from solvers.subproblem import Solution, SubproblemSolver
 
 log = logging.getLogger(__name__)
 
