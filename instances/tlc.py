@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-from rsopt.core.errors import InputError
+from rsopt.core.errors import InputError, file_trouble
 from rsopt.core.network import Point, RoadNetwork
 
 PICKUP_TIME = "tpep_pickup_datetime"
@@ -283,14 +283,9 @@ def _hull_equations(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
 def read_tlc(path: str | Path) -> pd.DataFrame:
     """The columns of a TLC yellow-taxi CSV (``.csv`` or ``.csv.gz``) that matching needs, as read."""
     path = Path(path)
-    if not path.is_file():
-        if path.is_dir():
-            what = "a folder, not a file"
-        elif path.exists():  # it is read twice (header, then rows): a pipe or a device cannot be
-            what = "not a regular file (a pipe or a device): save the trips to a file first"
-        else:
-            what = "no such file"
-        raise InputError(f"trips file {str(path)!r}: {what}")
+    trouble = file_trouble(path)
+    if trouble:
+        raise InputError(f"trips file {str(path)!r}: {trouble}")
     try:
         head = pd.read_csv(path, nrows=0)
         sep = _separator(head)

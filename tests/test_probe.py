@@ -12,10 +12,12 @@ import os
 import stat
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
 from rsopt.cli import main
+from rsopt.engines.sumo.netfile import read_sumo_network
 from tests.test_cli_catalogue import GRID, HEADER, NET, RUN, _argv, _check_one_line, make_inputs
 
 # Two trips of the shipped TLC head file that match the midtown network.
@@ -58,6 +60,7 @@ def snapshot(root: Path) -> dict[str, str]:
 #: (case id, argv, a piece of the one error line), as in ``tests/test_cli_catalogue.py``.
 PROBE: list[tuple[str, list[str], str]] = [
     ("trips-fifo", [*NET, "--trips", "{fifo}"], "not a regular file (a pipe or a device)"),
+    ("net-fifo", [*RUN, "--network", "{fifo}"], "not a regular file (a pipe or a device)"),
     ("trips-infinite-coordinates", [*NET, "--trips", "{infinite}"],
      "most dropped: coordinates missing or unreadable, 2; expected finite decimal degrees"),
     ("trips-one-row", [*NET, "--trips", "{one_row}"], "pass --rate to resample"),
@@ -116,3 +119,31 @@ def test_the_ends_of_omega_serve_everyone(method: str, omega: str, tmp_path: Pat
     summary = json.loads((out / "summary.json").read_text())
     assert summary["measured"] == 10 and summary["end_reason"] == "10 measured deliveries"
     assert summary["omega"] == float(omega)  # the metrics keep the omega given
+
+
+def _ring_net(speeds: dict[str, str]) -> str:
+    """A SUMO network of four junctions on a square, both ways round, with the given lane speeds."""
+    xy = {"a": (0, 0), "b": (100, 0), "c": (100, 100), "d": (0, 100)}
+    ring = ["a", "b", "c", "d"]
+    edges = []
+    for k, u in enumerate(ring):
+        v = ring[(k + 1) % 4]
+        for f, t in ((u, v), (v, u)):
+            eid = f"{f}{t}"
+            (x0, y0), (x1, y1) = xy[f], xy[t]
+            edges.append(f'<edge id="{eid}" from="{f}" to="{t}" priority="1"><lane id="{eid}_0" index="0" '
+                         f'speed="{speeds.get(eid, "13.9")}" length="100" shape="{x0},{y0} {x1},{y1}"/></edge>')
+    junctions = [f'<junction id="{n}" type="priority" x="{x}" y="{y}" incLanes="" intLanes="" shape=""/>'
+                 for n, (x, y) in xy.items()]
+    return ('<net version="1.9"><location netOffset="0,0" convBoundary="0,0,100,100" origBoundary="0,0,100,100" '
+            'projParameter="!"/>' + "".join(edges) + "".join(junctions) + "</net>\n")
+
+
+def test_an_edge_of_speed_zero_is_closed_not_unlimited(tmp_path: Path) -> None:
+    """Smaller one: a lane with speed="0" is dropped as closed to traffic (it was read as no speed limit)."""
+    path = tmp_path / "ring.net.xml"
+    path.write_text(_ring_net({"ab": "0"}))
+    net = read_sumo_network(path, min_scc_nodes=2)
+    assert "ab" not in net.edge_ids and len(net.edge_ids) == 7
+    assert bool(np.all(np.isfinite(net.edge_speed)))
+    assert net.report is not None and ("speed 0 (closed to traffic)", 1) in net.report.reasons

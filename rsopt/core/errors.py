@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 class InputError(ValueError):
     """Bad input: a file, an option or a control that cannot be used as given.
@@ -24,3 +26,14 @@ class RunStopped(BaseException):
     def __init__(self, reason: str) -> None:
         super().__init__(reason)
         self.reason = reason
+
+
+def file_trouble(path: Path) -> str | None:
+    """What keeps ``path`` from being read as an input file, in a few words, or ``None`` if nothing does."""
+    if path.is_file():
+        return None
+    if path.is_dir():
+        return "a folder, not a file"
+    if path.exists():  # inputs are read more than once (a header, then the rows): a pipe or a device cannot be
+        return "not a regular file (a pipe or a device): save it to a file first"
+    return "no such file"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rsopt.core.errors import InputError
+from rsopt.core.errors import InputError, file_trouble
 from rsopt.core.network import GeoReference, RoadNetwork, build_network
 from rsopt.engines.sumo.tools import first_line, netconvert
 
@@ -91,9 +91,9 @@ def read_sumo_network(
         Restricted to the largest strongly connected component, with a report of what was dropped.
     """
     path = Path(path)
-    if not path.is_file():
-        what = "a folder, not a file" if path.is_dir() else "no such file"
-        raise InputError(f"network file {str(path)!r}: {what}")
+    trouble = file_trouble(path)
+    if trouble:
+        raise InputError(f"network file {str(path)!r}: {trouble}")
     if not _has_suffix(path, SUMO_SUFFIXES):
         raise InputError(f"network file {str(path)!r}: not a SUMO network (.net.xml or .net.xml.gz)")
     import sumolib  # deferred: a few hundred ms, only needed for file networks
@@ -115,7 +115,7 @@ def read_sumo_network(
 
     rows: list[tuple[str, int, int, float, float]] = []
     shapes: list[np.ndarray] = []
-    n_vclass = n_cut = 0
+    n_vclass = n_cut = n_stopped = 0
     for e in edges:
         if not e.allows(vclass):
             n_vclass += 1
@@ -125,9 +125,14 @@ def read_sumo_network(
             n_cut += 1
             continue
         speed = float(e.getSpeed())
-        rows.append((e.getID(), f, t, float(e.getLength()), speed if speed > 0 else float("inf")))
+        if not speed > 0:  # speed="0": no car moves there (it was read as "no limit" once)
+            n_stopped += 1
+            continue
+        rows.append((e.getID(), f, t, float(e.getLength()), speed))
         shapes.append(np.asarray(e.getShape(), dtype=np.float64).reshape(-1, 2))
     drops: list[tuple[str, int]] = [(f"not open to {vclass}", n_vclass)]
+    if n_stopped:
+        drops.append(("speed 0 (closed to traffic)", n_stopped))
     if keep_xy is not None:
         drops.append((f"outside {area}", n_cut))
     if not rows:
@@ -170,8 +175,9 @@ def _stem(path: Path) -> str:
 def convert_osm(osm_path: str | Path, out_path: str | Path, *, timeout_s: float = 600.0) -> Path:
     """Convert an OpenStreetMap XML file to a SUMO network with netconvert (:data:`NETCONVERT_OPTIONS`)."""
     osm_path, out_path = Path(osm_path), Path(out_path)
-    if not osm_path.is_file():
-        raise InputError(f"OSM file {str(osm_path)!r}: no such file")
+    trouble = file_trouble(osm_path)
+    if trouble:
+        raise InputError(f"OSM file {str(osm_path)!r}: {trouble}")
     return netconvert(["--osm-files", str(osm_path), "-o", str(out_path), *NETCONVERT_OPTIONS], out_path,
                       what=f"OSM file {str(osm_path)!r}", timeout_s=timeout_s)
 
@@ -191,8 +197,9 @@ def read_osm_network(path: str | Path, *, name: str | None = None, **kwargs: obj
 def load_network(path: str | Path, *, name: str | None = None) -> RoadNetwork:
     """A SUMO (``.net.xml[.gz]``) or OSM (``.osm``, ``.osm.xml``, ``.osm.xml.gz``) file, by its suffix."""
     path = Path(path)
-    if path.is_dir():
-        raise InputError(f"network file {str(path)!r}: a folder, not a file")
+    trouble = file_trouble(path)
+    if trouble and path.exists():  # a missing file of an unknown type is told by its type first
+        raise InputError(f"network file {str(path)!r}: {trouble}")
     if _has_suffix(path, SUMO_SUFFIXES):
         return read_sumo_network(path, name=name)
     if _has_suffix(path, OSM_SUFFIXES):
