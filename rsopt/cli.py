@@ -1,32 +1,41 @@
 """The ``rsopt`` command: thin argparse over the library.
 
-Bad input ends with one line on stderr, ``rsopt: error: ...``, and exit code 2. Subcommands that need
-packages outside the core (``rsopt crosscheck`` from ``solvers``) are added through the entry-point
-group ``rsopt.commands``: each entry is a function ``register(subparsers)`` that adds its parser and
-sets ``func`` on it.
+Bad input ends with one line on stderr, ``rsopt: error: ...``, and exit code 2: the library's
+:class:`~rsopt.core.errors.InputError` names its parameters (``vehicles 0: ...``) and :func:`main` calls
+them by their flags (``--vehicles 0: ...``). Signals and exit codes are decided here too, not in the
+library: SIGTERM stops a run or a sweep as Ctrl-C does (143 and 130). Subcommands that need packages
+outside the core (``rsopt crosscheck`` from ``solvers``) are added through the entry-point group
+``rsopt.commands``: each entry is a function ``register(subparsers)`` that adds its parser and sets
+``func`` on it.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import shlex
 import shutil
 import signal
 import sys
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import replace
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rsopt.core.errors import InputError, PolicyError, RunStopped
 from rsopt.core.instances import custom_instance, get_instance, instance_names
 from rsopt.core.methods import method_names
 from rsopt.core.model import Objective
 from rsopt.core.records import EndKind, EndReason
+from rsopt.engines.base import RunOptions
+from rsopt.experiment.spec import OPTION_FLAGS, Experiment
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def _load_instance(args: argparse.Namespace) -> Any:
@@ -55,12 +64,21 @@ def cmd_instances(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_options(args: argparse.Namespace) -> RunOptions:
+    """The run options of the flags ``rsopt run`` and ``rsopt compare`` share."""
+    return RunOptions(
+        vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
+        deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
+        check=args.check, engine=args.engine, engine_options=_engine_options(args),
+    )
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from rsopt.core.methods import make_policy, parse_variant
-    from rsopt.engines.base import RunOptions, load_engine, stop_rule
+    from rsopt.engines.base import load_engine, stop_rule
     from rsopt.experiment.files import check_out, prepare_out
     from rsopt.experiment.progress import RunProgress
-    from rsopt.experiment.runner import run, write_run
+    from rsopt.experiment.runner import run_policy, write_run
 
     # Every check comes before anything is created: bad input leaves the disk as it was.
     if not 0.0 <= args.omega <= 1.0:
@@ -68,14 +86,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise InputError(f"--seed {args.seed} is not an integer >= 0")
     objective = Objective(omega=args.omega)
-    opts = RunOptions(
-        vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
-        deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
-        check=args.check, engine=args.engine, engine_options=_engine_options(args),
-    )
+    opts = _run_options(args)
     variant = parse_variant(args.method)
-    make_policy(variant.method, dict(variant.overrides))  # a bad parameter is refused before any work
-    load_engine(opts.engine)
+    # Built once, here, so that a bad parameter or engine is refused before any work; the run uses them.
+    policy = make_policy(variant.method, dict(variant.overrides))
+    engine = load_engine(opts.engine)
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the run files")
     out = Path(args.out)
@@ -89,11 +104,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     created = prepare_out(out)
     progress = RunProgress(label=f"{variant.label} on {instance.name}, seed {args.seed}", end_time=stop.end_time,
                            deliveries=stop.deliveries, enabled=not args.quiet)
-    term = _Sigterm()
+    term = _Sigterm(lambda: RunStopped(_SIGTERM_REASON))  # the simulator keeps what it simulated
     try:
         with term.raising():
-            result = run(instance, variant.method, seed=args.seed, objective=objective, opts=opts,
-                         overrides=dict(variant.overrides), monitor=progress)
+            result = run_policy(instance, policy, engine, seed=args.seed, objective=objective, opts=opts,
+                                stop=stop, monitor=progress)
     except BaseException:
         if created is not None:  # nothing was written: leave no folder of ours behind
             shutil.rmtree(created, ignore_errors=True)
@@ -125,21 +140,28 @@ def cmd_run(args: argparse.Namespace) -> int:
 _SIGTERM_REASON = "SIGTERM"
 
 
-class _Sigterm:
-    """SIGTERM during a run: stop the simulation with a partial run, as Ctrl-C does (exit code 143).
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM during a sweep, raised where SIGINT would be so that both stop a sweep the same way."""
 
-    ``raising()`` turns the signal into :class:`RunStopped` (the simulator keeps what it simulated);
-    ``deferred()`` only records it, so that the run files being written are written whole.
+
+class _Sigterm:
+    """SIGTERM stops a command as Ctrl-C does, by an exception in the main thread (exit code 143).
+
+    The one SIGTERM handler of ``rsopt run``, ``compare`` and ``reproduce``. ``raising()`` turns the
+    signal into ``stop()`` (a run: :class:`RunStopped`, and the simulator keeps a partial run; a
+    sweep: :class:`_Terminated`, and the sweep keeps its finished runs); ``deferred()`` only records
+    it, so that the files being written are written whole.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, stop: Callable[[], BaseException]) -> None:
+        self.stop = stop
         self.received = False
         self._defer = False
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.received = True
         if not self._defer:
-            raise RunStopped(_SIGTERM_REASON)
+            raise self.stop()
 
     @contextmanager
     def _installed(self, defer: bool) -> Iterator[None]:
@@ -204,16 +226,19 @@ def _settings_line(instance: Any, opts: Any, stop: Any, args: argparse.Namespace
             f"warm-up {stop.warmup:g} s, {rule}, seed {args.seed}, omega {args.omega:g}, engine {opts.engine}")
 
 
-def _experiment_from_args(args: argparse.Namespace) -> Any:
+def _experiment_from_args(args: argparse.Namespace) -> Experiment:
     from rsopt.core.methods import parse_variants
-    from rsopt.engines.base import RunOptions
-    from rsopt.experiment.compare import Experiment, load_experiment, parse_floats, parse_seeds
+    from rsopt.experiment.spec import parse_floats, parse_seeds
+    from rsopt.experiment.toml import load_experiment
 
     given = [f"--{k.replace('_', '-')}" for k in ("instance", "methods", "seeds") if getattr(args, k)]
     if args.config:
         if given:
             raise InputError(f"--config gives the experiment: drop {', '.join(given)} (or drop --config)")
-        exp = load_experiment(args.config)
+        try:
+            exp = load_experiment(args.config)
+        except InputError as exc:  # the library names the file; the command line says which option gave it
+            raise InputError(f"--config {exc}") from None
         if args.run_timeout is not None:
             exp = replace(exp, run_timeout=args.run_timeout)
         if args.baseline is not None:
@@ -225,18 +250,14 @@ def _experiment_from_args(args: argparse.Namespace) -> Any:
     timeout = args.run_timeout if args.run_timeout is not None else 1800.0
     if not timeout > 0:
         raise InputError(f"--run-timeout {timeout:g} is not a positive number of seconds")
-    opts = RunOptions(
-        vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
-        deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
-        check=args.check, engine=args.engine, engine_options=_engine_options(args),
-    )
+    opts = _run_options(args)
     names = [x.strip() for x in args.instance.split(",")]
     for n in names:
         get_instance(n)  # an unknown name is one line now, not a failed row per run
     return Experiment(
         instances=tuple(names), variants=tuple(parse_variants(args.methods)),
         seeds=tuple(parse_seeds(args.seeds)),
-        omegas=tuple(parse_floats(args.omega, flag="--omega", lo=0.0, hi=1.0)), options=opts,
+        omegas=tuple(parse_floats(args.omega, name="omega", lo=0.0, hi=1.0)), options=opts,
         baseline=(args.baseline if args.baseline is not None else "gh") or None, run_timeout=timeout,
     )
 
@@ -246,15 +267,29 @@ def _command_line(args: argparse.Namespace) -> str:
     return "rsopt " + " ".join(shlex.quote(a) for a in (args.argv or []))
 
 
+def _sweep(exp: Experiment, args: argparse.Namespace, *, scheduler: str | None = None,
+           preface: Callable[[pd.DataFrame], str] | None = None) -> tuple[pd.DataFrame, int]:
+    """Run the sweep of ``rsopt compare`` or ``reproduce``: its run table and the exit code (0, 130, 143)."""
+    from rsopt.experiment.sweep import run_experiment, write_results
+
+    command = _command_line(args)
+    term = _Sigterm(_Terminated)  # the sweep stops as on Ctrl-C, keeping its finished runs
+    with term.raising():
+        # alarm: the stuck-run SIGALRM in this process is ours to arm (rsopt.experiment.executors.run_alarm)
+        done = run_experiment(exp, Path(args.out), workers=args.workers, scheduler=scheduler, resume=args.resume,
+                              force=args.force, progress=not args.quiet, alarm=True)
+    with term.deferred():  # a SIGTERM now waits until the tables and the report are written
+        runs = write_results(done, command=command, preface=preface)
+    return runs, 143 if term.received else 130 if done.stopped else 0
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
-    from rsopt.experiment.compare import console_table, sweep
+    from rsopt.experiment.sweep import console_table
 
     exp = _experiment_from_args(args)
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the comparison")
-    command = _command_line(args)
-    runs, code = sweep(exp, Path(args.out), workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                       force=args.force, command=command, progress=not args.quiet)
+    runs, code = _sweep(exp, args, scheduler=args.scheduler)
     if len(runs):
         print(console_table(runs, exp.baseline))
     print(f"wrote {Path(args.out) / 'report.md'}, runs.csv, passengers.csv, figures/")
@@ -265,17 +300,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from rsopt.experiment.compare import console_table, parse_seeds, sweep
     from rsopt.experiment.reproduce import paper_report, plan
+    from rsopt.experiment.spec import parse_seeds
+    from rsopt.experiment.sweep import console_table
 
     seeds = tuple(parse_seeds(args.seeds)) if args.seeds else None
     exp = plan(args.quick, seeds)
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the reproduction")
-    command = _command_line(args)
-    runs, code = sweep(exp, Path(args.out), workers=args.workers, resume=args.resume, force=args.force,
-                       command=command, progress=not args.quiet,
-                       preface=lambda r: paper_report(r, args.quick))
+    runs, code = _sweep(exp, args, preface=lambda r: paper_report(r, args.quick))
     if len(runs):
         print(console_table(runs, exp.baseline))
     print(f"wrote {Path(args.out) / 'report.md'} (the paper's tables beside ours, each claim checked), runs.csv")
@@ -413,6 +446,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _flag(param: str) -> str:
+    """The flag of a library parameter: ``rate_per_min`` -> ``--rate``, ``workers`` -> ``--workers``."""
+    return OPTION_FLAGS.get(param) or "--" + param.replace("_", "-")
+
+
+#: A quoted value in a message (a path, a name): the user's own text, never renamed.
+_QUOTED = re.compile(r"'(?:[^'\\]|\\.)*'|\"(?:[^\"\\]|\\.)*\"")
+
+
+def _for_command_line(exc: InputError) -> str:
+    """The library's message with the parameters it names called by their flags (``vehicles 0`` -> ``--vehicles 0``)."""
+    text = str(exc)
+    if exc.param is not None and re.match(rf"{re.escape(exc.param)}(?![\w-])", text):
+        text = _flag(exc.param) + text[len(exc.param):]
+    if not exc.mentions:
+        return text
+    word = re.compile(r"(?<![\w-])(" + "|".join(map(re.escape, exc.mentions)) + r")(?![\w-])")
+    out, at = [], 0
+    for q in _QUOTED.finditer(text):
+        out += [word.sub(lambda m: _flag(m.group(1)), text[at:q.start()]), q.group()]
+        at = q.end()
+    out.append(word.sub(lambda m: _flag(m.group(1)), text[at:]))
+    return "".join(out)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -428,11 +486,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except InputError as exc:
-        print(f"rsopt: error: {exc}", file=sys.stderr)
+        print(f"rsopt: error: {_for_command_line(exc)}", file=sys.stderr)
         return 2
     except PolicyError as exc:
         print(f"rsopt: policy error: {exc}", file=sys.stderr)
         return 1
+    except _Terminated:  # SIGTERM outside a sweep's runs (before they began, or as they ended)
+        print(f"rsopt: stopped ({_SIGTERM_REASON})", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("rsopt: interrupted", file=sys.stderr)
         return 130

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from helpers import line_graph
 
-from rsopt.cli import main
+from rsopt.cli import _for_command_line, main
+from rsopt.core.errors import InputError
 from rsopt.core.model import Decision, Event, Fleet, Objective, Requests, RunSetup, StateView
 from rsopt.core.network import node_point
 from rsopt.core.records import StopRule
@@ -143,3 +144,19 @@ def test_interrupted_run_keeps_what_was_simulated() -> None:
                    stop=StopRule(end_time=100.0))
     assert str(res.end_reason) == "interrupted" and "interrupted" in res.notes[0]
     assert (res.events["event"] == "request").sum() == 2
+
+
+@pytest.mark.parametrize(("error", "line"), [
+    (InputError("vehicles 0: an impossible fleet", param="vehicles"), "--vehicles 0: an impossible fleet"),
+    (InputError("rate_per_min 1e+06 is more than 600", param="rate_per_min"), "--rate 1e+06 is more than 600"),
+    (InputError("warmup_s 500 s is not before end_time_s 100 s", param="warmup_s", mentions=("end_time_s",)),
+     "--warmup 500 s is not before --end-time 100 s"),
+    (InputError("out '/runs/force x' holds a run already: add force to replace it", param="out",
+                mentions=("force",)), "--out '/runs/force x' holds a run already: add --force to replace it"),
+    (InputError("scheduler 'tcp://h:1': cannot reach the Dask scheduler", param="scheduler"),
+     "--scheduler 'tcp://h:1': cannot reach the Dask scheduler"),
+    (InputError("unknown instance 'vehicles'"), "unknown instance 'vehicles'"),
+])
+def test_library_parameters_become_flags(error: InputError, line: str) -> None:
+    """The CLI calls a library error's parameters by their flags, and leaves quoted values and prose alone."""
+    assert _for_command_line(error) == line

@@ -207,9 +207,10 @@ CATALOGUE: list[tuple[str, list[str], str]] = [
     ("compare-missing", ["compare", "--out", "{tmp}/cmp"], "give --instance, --methods, --seeds"),
     ("toml-unknown-key", [*TOML, "{toml_key}"], "unknown key 'sede' (did you mean 'seeds'?)"),
     ("toml-unknown-option", [*TOML, "{toml_opt_key}"], "unknown key 'vehicels'"),
-    ("toml-option-string", [*TOML, "{toml_str}"], "[options]: --vehicles 'three' is not a whole number"),
-    ("toml-option-float", [*TOML, "{toml_float}"], "--vehicles 2.5 is not a whole number"),
-    ("toml-seeds-string", [*TOML, "{toml_seeds}"], "seeds"),
+    # A TOML file's mistakes name its keys, not the flags (the library names parameters; issue 17).
+    ("toml-option-string", [*TOML, "{toml_str}"], "str.toml [options] vehicles 'three' is not a whole number"),
+    ("toml-option-float", [*TOML, "{toml_float}"], "[options] vehicles 2.5 is not a whole number"),
+    ("toml-seeds-string", [*TOML, "{toml_seeds}"], "seeds.toml: seeds 'one'"),
     ("toml-instances-number", [*TOML, "{toml_instances}"], "'instances' is not a list"),
     ("toml-method-key", [*TOML, "{toml_method_key}"], "unknown key 'parms'"),
     ("toml-no-methods", [*TOML, "{toml_no_methods}"], "'methods' is missing"),

@@ -19,18 +19,13 @@ from rsopt.cli import main
 from rsopt.core.errors import InputError
 from rsopt.core.methods import parse_variant, parse_variants, variant
 from rsopt.engines.base import RunOptions
-from rsopt.experiment.compare import (
-    WALL_COLUMNS,
-    Experiment,
-    RunSpec,
-    SweepStore,
-    execute,
-    load_experiment,
-    parse_floats,
-    parse_seeds,
-    sweep,
-)
+from rsopt.experiment import executors
+from rsopt.experiment.executors import execute
 from rsopt.experiment.report import paired_ratios, ratio_summary, t_interval
+from rsopt.experiment.spec import Experiment, RunSpec, parse_floats, parse_seeds
+from rsopt.experiment.store import WALL_COLUMNS, SweepStore
+from rsopt.experiment.sweep import sweep
+from rsopt.experiment.toml import load_experiment
 
 SMALL = RunOptions(deliveries=6, warmup_s=300.0)
 
@@ -60,10 +55,11 @@ def test_seeds_lists_and_ranges() -> None:
 
 def test_omega_list_bounds() -> None:
     """Omega values outside [0, 1] or not numbers are refused."""
-    assert parse_floats("0.05,0.5", flag="--omega", lo=0, hi=1) == [0.05, 0.5]
+    assert parse_floats("0.05,0.5", name="omega", lo=0, hi=1) == [0.05, 0.5]
     for bad in ("1.5", "x", "nan"):
-        with pytest.raises(InputError, match="--omega"):
-            parse_floats(bad, flag="--omega", lo=0, hi=1)
+        with pytest.raises(InputError, match="^omega ") as err:
+            parse_floats(bad, name="omega", lo=0, hi=1)
+        assert err.value.param == "omega"
 
 
 def test_variant_labels_are_canonical() -> None:
@@ -171,8 +167,8 @@ def test_paired_ratios_pair_by_seed() -> None:
 # ------------------------------------------------------------------------------------------ sweeps
 def test_sweep_writes_every_file(tmp_path: Path) -> None:
     """A sweep writes runs.csv, passengers.csv with run keys, report.md with paired ratios, and figures."""
-    runs, code = sweep(small_experiment(), tmp_path / "c", workers=1, progress=False)
-    assert code == 0
+    runs, stopped = sweep(small_experiment(), tmp_path / "c", workers=1, progress=False)
+    assert not stopped
     out = tmp_path / "c"
     table = pd.read_csv(out / "runs.csv")
     for col in ("instance", "engine", "method", "variant", "seed", "omega", "vehicles", "rate_per_min", "requests",
@@ -233,7 +229,7 @@ def test_existing_folder_needs_resume_or_force(tmp_path: Path) -> None:
     exp = small_experiment("gh", "1")
     sweep(exp, tmp_path / "c", workers=1, progress=False)
     before = (tmp_path / "c" / "runs.csv").read_bytes()
-    with pytest.raises(InputError, match="--resume"):
+    with pytest.raises(InputError, match="holds a comparison already: add resume to finish it"):
         sweep(exp, tmp_path / "c", workers=1, progress=False)
     assert (tmp_path / "c" / "runs.csv").read_bytes() == before
     runs, _ = sweep(exp, tmp_path / "c", workers=1, progress=False, force=True)
@@ -264,8 +260,8 @@ def test_resume_skips_finished_and_redoes_corrupt(tmp_path: Path) -> None:
 def test_run_timeout_marks_the_row_and_keeps_the_sweep_going(tmp_path: Path) -> None:
     """A run over its wall-time limit is stopped with its partial results and marked; the others run."""
     exp = small_experiment("rhc,gh", "1", options=RunOptions(deliveries=400, warmup_s=0.0), run_timeout=1.0)
-    runs, code = sweep(exp, tmp_path / "c", workers=1, progress=False)
-    assert code == 0
+    runs, stopped = sweep(exp, tmp_path / "c", workers=1, progress=False)
+    assert not stopped
     rhc = runs[runs["variant"] == "rhc"].iloc[0]
     assert rhc["status"].startswith("stopped: wall-time limit of 1 s (partial:")
     assert rhc["wall_s"] < 30 and rhc["served"] > 0
@@ -277,8 +273,24 @@ def test_failed_run_is_a_row(tmp_path: Path) -> None:
     spec = RunSpec("grid-11", variant("gh"), 1, 0.5, RunOptions(vehicles=1, capacity=1, deliveries=3,
                                                                 warmup_s=0.0, engine="no-such-engine"))
     rec = execute(spec)
-    assert rec["row"]["status"].startswith("error: InputError: --engine 'no-such-engine' is unknown")
+    assert rec["row"]["status"].startswith("error: InputError: engine 'no-such-engine' is unknown")
     assert rec["passengers_csv"] == ""
+
+
+def test_alarm_stops_a_run_stuck_in_one_decision(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the alarm armed, a run that never returns from a decision is stopped past its limit and marked."""
+    def stuck(*args: object, **kw: object) -> None:
+        time.sleep(30)  # one decision that never ends: the run's monitor never gets to look at the clock
+
+    monkeypatch.setattr(executors, "run_policy", stuck)
+    monkeypatch.setattr(executors, "ALARM_MARGIN_S", 0.5)
+    spec = RunSpec("grid-11", variant("gh"), 1, 0.5, SMALL)
+    before = signal.getsignal(signal.SIGALRM)
+    t0 = time.monotonic()
+    rec = execute(spec, run_timeout=0.5, alarm=True)
+    assert time.monotonic() - t0 < 10
+    assert rec["row"]["status"] == "stopped: wall-time limit of 0.5 s (stuck in one decision)"
+    assert signal.getsignal(signal.SIGALRM) is before  # the process's own handler again
 
 
 def _cli(*args: str, **kw: object) -> subprocess.Popen[str]:

@@ -7,7 +7,16 @@ class InputError(ValueError):
     """Bad input: a file, an option or a control that cannot be used as given.
 
     The message names the input and the problem in one line; the CLI prints it and exits with code 2.
+    A message about a parameter of the library begins with the parameter's name
+    (``vehicles 0: an impossible fleet ...``) and ``param`` says which, so that a front end can call it
+    by its own name there (``--vehicles``, ``[options] vehicles``); ``mentions`` lists the other
+    parameters the message names, as whole words (``... is not before end_time_s 100 s``).
     """
+
+    def __init__(self, message: str, *, param: str | None = None, mentions: tuple[str, ...] = ()) -> None:
+        super().__init__(message)
+        self.param = param
+        self.mentions = mentions
 
 
 class PolicyError(RuntimeError):

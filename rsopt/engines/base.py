@@ -45,45 +45,53 @@ class RunOptions:
     engine_options: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
-        for flag, whole in (("--vehicles", self.vehicles), ("--capacity", self.capacity),
-                            ("--deliveries", self.deliveries)):
+        # Messages name the field (``vehicles 0: ...``, InputError.param); the CLI says its flag instead.
+        for name, whole in (("vehicles", self.vehicles), ("capacity", self.capacity),
+                            ("deliveries", self.deliveries)):
             if whole is not None and (isinstance(whole, bool) or not isinstance(whole, int)):
-                raise InputError(f"{flag} {whole!r} is not a whole number")
-        for flag, value in (("--rate", self.rate_per_min), ("--end-time", self.end_time_s),
-                            ("--warmup", self.warmup_s), ("--speed-factor-sigma", self.speed_factor_sigma)):
+                raise InputError(f"{name} {whole!r} is not a whole number", param=name)
+        for name, value in (("rate_per_min", self.rate_per_min), ("end_time_s", self.end_time_s),
+                            ("warmup_s", self.warmup_s), ("speed_factor_sigma", self.speed_factor_sigma)):
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
-                raise InputError(f"{flag} {value!r} is not a number")
+                raise InputError(f"{name} {value!r} is not a number", param=name)
         if not isinstance(self.check, bool):
-            raise InputError(f"check {self.check!r} is not true or false")
+            raise InputError(f"check {self.check!r} is not true or false", param="check")
         if self.vehicles is not None and self.vehicles < 1:
-            raise InputError(f"--vehicles {self.vehicles}: an impossible fleet (at least one vehicle is needed)")
+            raise InputError(f"vehicles {self.vehicles}: an impossible fleet (at least one vehicle is needed)",
+                             param="vehicles")
         if self.vehicles is not None and self.vehicles > MAX_VEHICLES:
-            raise InputError(f"--vehicles {self.vehicles} is more than {MAX_VEHICLES} vehicles")
+            raise InputError(f"vehicles {self.vehicles} is more than {MAX_VEHICLES} vehicles", param="vehicles")
         if self.capacity is not None and self.capacity < 1:
-            raise InputError(f"--capacity {self.capacity} is not >= 1")
+            raise InputError(f"capacity {self.capacity} is not >= 1", param="capacity")
         if self.capacity is not None and self.capacity > MAX_CAPACITY:
-            raise InputError(f"--capacity {self.capacity} is more than {MAX_CAPACITY} seats per vehicle")
+            raise InputError(f"capacity {self.capacity} is more than {MAX_CAPACITY} seats per vehicle",
+                             param="capacity")
         if self.rate_per_min is not None and not (math.isfinite(self.rate_per_min) and self.rate_per_min > 0):
-            raise InputError(f"--rate {self.rate_per_min} is not a positive number of requests per minute")
+            raise InputError(f"rate_per_min {self.rate_per_min} is not a positive number of requests per minute",
+                             param="rate_per_min")
         if self.rate_per_min is not None and self.rate_per_min > MAX_RATE_PER_MIN:
-            raise InputError(f"--rate {self.rate_per_min:g} is more than {MAX_RATE_PER_MIN:g} requests per minute "
-                             "(the shipped instances have 3-15/min)")
+            raise InputError(f"rate_per_min {self.rate_per_min:g} is more than {MAX_RATE_PER_MIN:g} requests per "
+                             "minute (the shipped instances have 3-15/min)", param="rate_per_min")
         if self.end_time_s is not None and not (math.isfinite(self.end_time_s) and self.end_time_s > 0):
-            raise InputError(f"--end-time {self.end_time_s} is not a positive number of seconds")
+            raise InputError(f"end_time_s {self.end_time_s} is not a positive number of seconds", param="end_time_s")
         if self.end_time_s is not None and self.end_time_s > MAX_END_TIME_S:
-            raise InputError(f"--end-time {self.end_time_s:g} s is more than {MAX_END_TIME_S:g} s (7 days)")
+            raise InputError(f"end_time_s {self.end_time_s:g} s is more than {MAX_END_TIME_S:g} s (7 days)",
+                             param="end_time_s")
         if self.deliveries is not None and self.deliveries < 1:
-            raise InputError(f"--deliveries {self.deliveries} is not >= 1")
+            raise InputError(f"deliveries {self.deliveries} is not >= 1", param="deliveries")
         if self.deliveries is not None and self.deliveries > MAX_DELIVERIES:
-            raise InputError(f"--deliveries {self.deliveries} is more than {MAX_DELIVERIES}")
+            raise InputError(f"deliveries {self.deliveries} is more than {MAX_DELIVERIES}", param="deliveries")
         if self.warmup_s is not None and not (math.isfinite(self.warmup_s) and self.warmup_s >= 0):
-            raise InputError(f"--warmup {self.warmup_s} is not a number of seconds >= 0")
+            raise InputError(f"warmup_s {self.warmup_s} is not a number of seconds >= 0", param="warmup_s")
         if self.warmup_s is not None and self.warmup_s > MAX_END_TIME_S:
-            raise InputError(f"--warmup {self.warmup_s:g} s is more than {MAX_END_TIME_S:g} s (7 days)")
+            raise InputError(f"warmup_s {self.warmup_s:g} s is more than {MAX_END_TIME_S:g} s (7 days)",
+                             param="warmup_s")
         if self.end_time_s is not None and self.warmup_s is not None and self.warmup_s >= self.end_time_s:
-            raise InputError(f"--warmup {self.warmup_s:g} s is not before --end-time {self.end_time_s:g} s")
+            raise InputError(f"warmup_s {self.warmup_s:g} s is not before end_time_s {self.end_time_s:g} s",
+                             param="warmup_s", mentions=("end_time_s",))
         if not (math.isfinite(self.speed_factor_sigma) and self.speed_factor_sigma >= 0):
-            raise InputError(f"--speed-factor-sigma {self.speed_factor_sigma} is not a number >= 0")
+            raise InputError(f"speed_factor_sigma {self.speed_factor_sigma} is not a number >= 0",
+                             param="speed_factor_sigma")
 
 
 def stop_rule(instance: InstanceLike, opts: RunOptions) -> StopRule:
@@ -91,8 +99,9 @@ def stop_rule(instance: InstanceLike, opts: RunOptions) -> StopRule:
     warmup = instance.warmup_s if opts.warmup_s is None else opts.warmup_s
     if opts.warmup_s is None and opts.end_time_s is not None and warmup >= opts.end_time_s:
         # The instance's warm-up is not shortened behind the user's back: it changes what is measured.
-        raise InputError(f"--end-time {opts.end_time_s:g} s ends within {instance.name}'s {warmup:g} s warm-up: "
-                         f"use a later --end-time or also pass --warmup (e.g. --warmup 0)")
+        raise InputError(f"end_time_s {opts.end_time_s:g} s ends within {instance.name}'s {warmup:g} s warm-up: "
+                         f"use a later end_time_s or also pass warmup_s (e.g. warmup_s 0)",
+                         param="end_time_s", mentions=("end_time_s", "warmup_s"))
     if opts.end_time_s is not None or opts.deliveries is not None:
         return StopRule(end_time=opts.end_time_s, deliveries=opts.deliveries, warmup=warmup)
     return StopRule(end_time=instance.end_time_s, deliveries=instance.deliveries, warmup=warmup)
@@ -120,11 +129,11 @@ def load_engine(name: str) -> Engine:
     """The engine called ``name``; an unknown one is an :class:`InputError` listing the known ones."""
     found = [ep for ep in entry_points(group=ENGINE_GROUP) if ep.name == name]
     if not found:
-        raise InputError(f"--engine {name!r} is unknown; known: {', '.join(engine_names())}")
+        raise InputError(f"engine {name!r} is unknown; known: {', '.join(engine_names())}", param="engine")
     try:
         return found[0].load()
     except ImportError as exc:
-        raise InputError(f"--engine {name!r} cannot be loaded: {exc}") from None
+        raise InputError(f"engine {name!r} cannot be loaded: {exc}", param="engine") from None
 
 
 def demand_until(instance: InstanceLike, opts: RunOptions) -> float:

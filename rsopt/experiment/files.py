@@ -2,7 +2,8 @@
 
 Every run file, record, table, report and figure is written through :func:`atomic_write` or
 :func:`atomic_path`: a temporary name in the same folder, then a rename, so that a crash, a signal or a
-full disk leaves the old file or the new one, never half of one.
+full disk leaves the old file or the new one, never half of one. Errors name the output folder as the
+parameter ``out`` (``InputError.param``); the CLI calls it ``--out``.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ def atomic_write(path: Path, text: str) -> None:
     try:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     except OSError as exc:
-        raise InputError(f"--out {str(path.parent)!r}: cannot write {path.name} ({exc.strerror})") from None
+        raise InputError(f"out {str(path.parent)!r}: cannot write {path.name} ({exc.strerror})", param="out") from None
     try:
         os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; results are ordinary files
         with os.fdopen(fd, "w", newline="") as fh:
@@ -36,7 +37,7 @@ def atomic_write(path: Path, text: str) -> None:
         os.replace(tmp, path)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
-        raise InputError(f"--out {str(path.parent)!r}: cannot write {path.name} ({exc.strerror})") from None
+        raise InputError(f"out {str(path.parent)!r}: cannot write {path.name} ({exc.strerror})", param="out") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -48,17 +49,17 @@ def check_out(out: Path, *, force: bool = False) -> None:
     A folder that holds a finished run (``summary.json``) is refused unless ``force`` is given.
     """
     if out.exists() and not out.is_dir():
-        raise InputError(f"--out {str(out)!r}: cannot write there (a file, not a folder)")
+        raise InputError(f"out {str(out)!r}: cannot write there (a file, not a folder)", param="out")
     if (out / "summary.json").exists() and not force:
-        raise InputError(f"--out {str(out)!r} holds a run already (summary.json): add --force to replace it, "
-                         "or give another folder")
+        raise InputError(f"out {str(out)!r} holds a run already (summary.json): add force to replace it, "
+                         "or give another folder", param="out", mentions=("force",))
     parent = out
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir():
-        raise InputError(f"--out {str(out)!r}: cannot write there ({str(parent)!r} is a file)")
+        raise InputError(f"out {str(out)!r}: cannot write there ({str(parent)!r} is a file)", param="out")
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise InputError(f"--out {str(out)!r}: cannot write there ({str(parent)!r} is not writable)")
+        raise InputError(f"out {str(out)!r}: cannot write there ({str(parent)!r} is not writable)", param="out")
 
 
 @contextmanager
@@ -92,7 +93,7 @@ def prepare_out(out: Path) -> Path | None:
         probe = tempfile.NamedTemporaryFile(dir=out, prefix=".rsopt-probe-")
         probe.close()
     except OSError as exc:
-        raise InputError(f"--out {str(out)!r}: cannot write there ({exc.strerror})") from None
+        raise InputError(f"out {str(out)!r}: cannot write there ({exc.strerror})", param="out") from None
     return created
 
 

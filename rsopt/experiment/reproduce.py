@@ -1,6 +1,6 @@
 """``rsopt reproduce``: the paper's experiment grid (spec §6, T1-T10) on the shipped instances.
 
-Each paper table becomes a set of runs (:class:`rsopt.experiment.compare.RunSpec`); the report puts the paper's
+Each paper table becomes a set of runs (:class:`rsopt.experiment.spec.RunSpec`); the report puts the paper's
 numbers and ours side by side and marks each qualitative claim of spec §6 as holding or not, with
 paired ratios and their 95% intervals. Our instances are not the paper's (its NYC areas and demand
 slices are not published; spec §6), so absolute numbers are not expected to match: the orderings
@@ -18,8 +18,8 @@ import pandas as pd
 
 from rsopt.core.methods import Variant, variant
 from rsopt.engines.base import RunOptions
-from rsopt.experiment.compare import Experiment, RunSpec, setting_name
 from rsopt.experiment.report import t_interval
+from rsopt.experiment.spec import Experiment, RunSpec, setting_name
 
 OMEGAS = (0.05, 0.5, 0.95)
 #: Which of our methods stands for the paper's RHC and GH: the spec's literal readings, and ours.

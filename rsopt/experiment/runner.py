@@ -15,9 +15,9 @@ import pandas as pd
 from rsopt.core.instances import InstanceLike
 from rsopt.core.methods import make_policy, policy_parameters
 from rsopt.core.metrics import passenger_table, summarize
-from rsopt.core.model import Objective
-from rsopt.core.records import Monitor, RunResult
-from rsopt.engines.base import RunOptions, demand_until, load_engine, stop_rule
+from rsopt.core.model import Objective, Policy
+from rsopt.core.records import Monitor, RunResult, StopRule
+from rsopt.engines.base import Engine, RunOptions, demand_until, load_engine, stop_rule
 from rsopt.experiment.files import atomic_write, json_default, prepare_out
 
 VERSIONED = ("rsopt", "numpy", "scipy", "pandas", "networkx", "cvxpy", "highspy", "sumolib", "eclipse-sumo")
@@ -36,6 +36,19 @@ def run(
     stop = stop_rule(instance, opts)
     engine = load_engine(opts.engine)
     policy = make_policy(method, overrides)
+    return run_policy(instance, policy, engine, seed=seed, objective=objective, opts=opts, stop=stop,
+                      monitor=monitor)
+
+
+def run_policy(
+    instance: InstanceLike, policy: Policy, engine: Engine, *, seed: int, objective: Objective, opts: RunOptions,
+    stop: StopRule, monitor: Monitor | None = None,
+) -> RunResult:
+    """:func:`run` with its parts built: for a caller that built them to check its input first.
+
+    ``policy`` is a fresh policy (one run's), ``engine`` the engine of ``opts.engine`` and ``stop``
+    the stop rule of ``opts`` on ``instance``, each built once by the caller.
+    """
     fleet = instance.make_fleet(seed, vehicles=opts.vehicles, capacity=opts.capacity)
     requests = instance.make_requests(seed, rate_per_min=opts.rate_per_min, until_s=demand_until(instance, opts))
     result = engine(instance, fleet, requests, policy, objective, stop=stop, seed=seed, opts=opts, monitor=monitor)
@@ -64,7 +77,26 @@ def write_run(
     prepare_out(out)
     passengers = passenger_table(result)
     summary = summarize(result, passengers)
-    summary["parameters"] = {
+    summary["parameters"] = run_parameters(result, instance=instance, method=method, objective=objective,
+                                           opts=opts)
+    summary["instance"] = instance.summary()
+    summary["versions"] = package_versions()
+    atomic_write(out / "passengers.csv", passengers.to_csv(index=False, float_format="%.6f", lineterminator="\n"))
+    atomic_write(out / "decisions.csv", _decisions_csv(result.decisions))
+    if write_events:
+        atomic_write(out / "events.csv", result.events.to_csv(index=False, float_format="%.6f",
+                                                              lineterminator="\n"))
+    else:  # an events.csv of an earlier run in this folder would not belong to this one
+        (out / "events.csv").unlink(missing_ok=True)
+    atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=json_default) + "\n")
+    return summary
+
+
+def run_parameters(
+    result: RunResult, *, instance: InstanceLike, method: str, objective: Objective, opts: RunOptions,
+) -> dict[str, Any]:
+    """What a run was run with: the summary's ``"parameters"`` (of ``summary.json`` and a sweep's records)."""
+    return {
         "instance": instance.name,
         "method": method,
         "seed": result.seed,
@@ -84,17 +116,6 @@ def write_run(
         "engine": result.engine,
         "method_parameters": result.method_parameters,
     }
-    summary["instance"] = instance.summary()
-    summary["versions"] = package_versions()
-    atomic_write(out / "passengers.csv", passengers.to_csv(index=False, float_format="%.6f", lineterminator="\n"))
-    atomic_write(out / "decisions.csv", _decisions_csv(result.decisions))
-    if write_events:
-        atomic_write(out / "events.csv", result.events.to_csv(index=False, float_format="%.6f",
-                                                              lineterminator="\n"))
-    else:  # an events.csv of an earlier run in this folder would not belong to this one
-        (out / "events.csv").unlink(missing_ok=True)
-    atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=json_default) + "\n")
-    return summary
 
 
 def _decisions_csv(d: pd.DataFrame) -> str:

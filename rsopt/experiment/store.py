@@ -1,0 +1,170 @@
+"""The records of a sweep's runs and the folder that keeps them (:class:`SweepStore`).
+
+A record is what one run leaves: its row of ``runs.csv``, its summary, its passengers as CSV and how it
+ended. It is written at once and atomically under ``DIR/runs/`` by the process that started the sweep:
+first its passengers, then the record with their checksum, whose presence marks the run finished. A
+record that is missing, of another :data:`FORMAT`, or whose passengers do not match their checksum is
+not finished, and a resumed sweep redoes its run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from rsopt.core.errors import InputError
+from rsopt.core.instances import get_instance
+from rsopt.core.records import EndReason, StopRule
+from rsopt.engines.contract import short_note
+from rsopt.experiment.files import atomic_write, json_default, prepare_out
+from rsopt.experiment.runner import package_versions
+from rsopt.experiment.spec import RunSpec
+
+#: The per-run table, in this column order (``docs/compare.md`` defines each column).
+RUN_COLUMNS = [
+    "instance", "engine", "method", "variant", "seed", "omega", "vehicles", "capacity", "rate_per_min",
+    "requests", "served", "measured", "mean_wait_min", "mean_travel_min", "p95_wait_min", "p95_travel_min",
+    "mean_detour", "occupancy", "weighted_sum", "waiting_at_end", "onboard_at_end", "empty_km", "total_km",
+    "decisions", "fallbacks", "decision_ms_median", "decision_ms_p95", "decision_ms_max", "wall_s", "status",
+    "end_reason", "setting", "key",
+]
+#: Columns that hold wall-clock measurements; everything else is a function of the inputs and the seed.
+WALL_COLUMNS = ["decision_ms_median", "decision_ms_p95", "decision_ms_max", "wall_s"]
+FORMAT = 1  # of the run records; a record of another format is redone
+
+
+def run_record(spec: RunSpec, *, summary: dict[str, Any] | None, passengers: pd.DataFrame | None,
+               reason: EndReason | None, stop: StopRule | None, error: str | None, wall: float) -> dict[str, Any]:
+    """The record of a run that ended with ``summary`` and ``passengers``, or failed with ``error``."""
+    status = error
+    if summary is not None and reason is not None and stop is not None:
+        status = _status(summary, reason, stop)
+    row = _row(spec, summary, status, wall)
+    csv = ""
+    if passengers is not None:
+        keyed = passengers.copy()
+        for col, val in reversed(list(_keys(spec).items())):
+            keyed.insert(0, col, val)
+        csv = keyed.to_csv(index=False, float_format="%.6f", lineterminator="\n")
+    return {"format": FORMAT, "spec": spec.to_json(), "row": row, "summary": summary, "passengers_csv": csv,
+            "end_kind": reason.kind.name if reason is not None else None}
+
+
+def failed_record(spec: RunSpec, why: str) -> dict[str, Any]:
+    """The record of a run whose executor failed (a worker that died, a Dask task that raised)."""
+    return {"format": FORMAT, "spec": spec.to_json(), "row": _row(spec, None, why, math.nan), "summary": None,
+            "passengers_csv": "", "end_kind": None}
+
+
+def _keys(spec: RunSpec) -> dict[str, Any]:
+    return {"instance": spec.instance, "engine": spec.engine, "variant": spec.variant.label, "seed": spec.seed,
+            "omega": spec.omega, "setting": spec.setting}
+
+
+def _row(spec: RunSpec, s: dict[str, Any] | None, status: str | None, wall: float) -> dict[str, Any]:
+    row: dict[str, Any] = {c: None for c in RUN_COLUMNS}
+    row.update(instance=spec.instance, engine=spec.engine, method=spec.variant.method, variant=spec.variant.label,
+               seed=spec.seed, omega=spec.omega, setting=spec.setting, key=spec.key, wall_s=wall)
+    if s is None:
+        row["status"] = status or "error"
+        row["end_reason"] = status
+        return row
+    occ = s["occupancy"]["occupied_time_avg"]
+    params = s["parameters"]
+    row.update(
+        vehicles=params["vehicles"], capacity=",".join(str(c) for c in params["capacity"]),
+        rate_per_min=_rate(spec), requests=s["requests"], served=s["delivered"], measured=s["measured"],
+        mean_wait_min=s["W_min"]["mean"], mean_travel_min=s["Y_min"]["mean"], p95_wait_min=s["W_min"]["p95"],
+        p95_travel_min=s["Y_min"]["p95"], mean_detour=s["detour_mean"], occupancy=occ, weighted_sum=s["WS"],
+        waiting_at_end=s["waiting_at_end"], onboard_at_end=s["onboard_at_end"],
+        empty_km=s["distance_km"]["empty"], total_km=s["distance_km"]["total"], decisions=s["decisions"],
+        fallbacks=s.get("fallbacks", 0),
+        decision_ms_median=s["wall"]["decision_median_ms"], decision_ms_p95=s["wall"]["decision_p95_ms"],
+        decision_ms_max=s["wall"]["decision_max_ms"], end_reason=s["end_reason"],
+    )
+    row["status"] = status
+    return row
+
+
+def _rate(spec: RunSpec) -> float:
+    if spec.options.rate_per_min is not None:
+        return float(spec.options.rate_per_min)
+    return float(get_instance(spec.instance).rate_per_min)
+
+
+def _status(s: dict[str, Any], reason: EndReason, stop: StopRule) -> str:
+    if reason.partial:
+        return f"{reason} (partial: {s['measured']} measured)"
+    short = short_note(stop, s["measured"], reason)
+    if short:
+        return short[0]
+    if s["WS"] is None:
+        return "no measured passenger"
+    return "ok"
+
+
+class SweepStore:
+    """The folder of a sweep: ``sweep.json``, one record per finished run, the tables and the report.
+
+    Errors name the folder as the parameter ``out``, and the ``resume`` and ``force`` of
+    :meth:`prepare` (``InputError.param``, ``mentions``).
+    """
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        self.runs = out / "runs"
+
+    def exists(self) -> bool:
+        return (self.out / "sweep.json").exists() or (self.runs.exists() and any(self.runs.iterdir()))
+
+    def prepare(self, specs: Sequence[RunSpec], settings: Mapping[str, Any], *, resume: bool, force: bool) -> None:
+        if self.exists() and not (resume or force):
+            raise InputError(f"out {str(self.out)!r} holds a comparison already: add resume to finish it, "
+                             "or force to start it again", param="out", mentions=("resume", "force"))
+        prepare_out(self.out)
+        self.runs.mkdir(exist_ok=True)
+        if force and not resume:
+            for p in self.runs.iterdir():
+                p.unlink()
+        doc = {"format": FORMAT, "settings": dict(settings), "versions": package_versions(),
+               "runs": [s.to_json() for s in specs]}
+        atomic_write(self.out / "sweep.json", json.dumps(doc, indent=1, default=str) + "\n")
+
+    def _paths(self, key: str) -> tuple[Path, Path]:
+        return self.runs / f"{key}.json", self.runs / f"{key}.passengers.csv"
+
+    def save(self, record: dict[str, Any]) -> None:
+        """Passengers first, then the record with their checksum: a record on disk means a finished run."""
+        key = record["spec"]["key"]
+        rec_path, pas_path = self._paths(key)
+        csv = record.pop("passengers_csv")
+        atomic_write(pas_path, csv)
+        record["passengers_sha256"] = hashlib.sha256(csv.encode()).hexdigest()
+        atomic_write(rec_path, json.dumps(record, indent=1, default=json_default) + "\n")
+
+    def load(self, spec: RunSpec) -> dict[str, Any] | None:
+        """The finished record of ``spec``, or ``None`` when it is missing, partial or corrupt."""
+        rec_path, pas_path = self._paths(spec.key)
+        try:
+            rec = json.loads(rec_path.read_text())
+            csv = pas_path.read_text()
+        except (OSError, ValueError):
+            return None
+        if rec.get("format") != FORMAT or rec.get("spec", {}).get("key") != spec.key:
+            return None
+        if hashlib.sha256(csv.encode()).hexdigest() != rec.get("passengers_sha256"):
+            return None
+        rec["passengers_csv"] = csv
+        return rec
+
+
+def finished_records(specs: Sequence[RunSpec], store: SweepStore) -> dict[str, dict[str, Any]]:
+    """The intact records of ``specs`` already in ``store``, by key."""
+    found = {s.key: store.load(s) for s in specs}
+    return {k: r for k, r in found.items() if r is not None}

@@ -1,0 +1,129 @@
+"""Experiment files: a TOML description of a sweep (format in ``docs/compare.md``) read as an :class:`Experiment`.
+
+Every mistake is one line that begins with the file's name and names the key
+(``e.toml [options] vehicles 0: an impossible fleet ...``); the CLI says which option gave the file.
+"""
+
+from __future__ import annotations
+
+import difflib
+import itertools
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+from rsopt.core.errors import InputError
+from rsopt.core.methods import Variant, variant
+from rsopt.core.params import format_value
+from rsopt.engines.base import RunOptions, load_engine
+from rsopt.experiment.spec import OPTION_FLAGS, Experiment, parse_floats, parse_seeds
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
+
+_TOP_KEYS = {"title", "instances", "seeds", "omega", "baseline", "engine", "run_timeout", "options", "methods"}
+_METHOD_KEYS = {"method", "label", "params", "grid"}
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    """Read a TOML experiment file; any mistake is one :class:`InputError` line naming the file and the key."""
+    p = Path(path)
+    try:
+        doc = tomllib.loads(p.read_text())
+    except OSError as exc:
+        raise InputError(f"{str(p)!r}: cannot read it ({exc.strerror})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{str(p)!r}: not valid TOML ({exc})") from None
+    where = p.name
+    _no_unknown(doc, _TOP_KEYS, where)
+    for key in ("instances", "seeds", "methods"):
+        if key not in doc:
+            raise InputError(f"{where}: '{key}' is missing")
+    instances = doc["instances"]
+    if isinstance(instances, str):
+        instances = [x.strip() for x in instances.split(",")]
+    if not isinstance(instances, list) or not all(isinstance(x, str) and x for x in instances):
+        raise InputError(f"{where}: 'instances' is not a list of instance names")
+    opts = doc.get("options", {})
+    if not isinstance(opts, dict):
+        raise InputError(f"{where}: 'options' is not a table")
+    _no_unknown(opts, set(OPTION_FLAGS) | {"check"}, f"{where} [options]")
+    engine = doc.get("engine", "builtin")
+    if not isinstance(engine, str):
+        raise InputError(f"{where}: 'engine' is not a name")
+    try:
+        load_engine(engine)
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}") from None
+    try:
+        # The TOML keys of [options] are RunOptions' field names, which its messages begin with.
+        options = RunOptions(**opts, engine=engine)
+    except InputError as exc:
+        raise InputError(f"{where} [options] {exc}") from None
+    except TypeError as exc:
+        raise InputError(f"{where} [options]: {exc}") from None
+    methods = doc["methods"]
+    if not isinstance(methods, list) or not methods or not all(isinstance(m, dict) for m in methods):
+        raise InputError(f"{where}: 'methods' is not a list of [[methods]] tables")
+    variants: list[Variant] = []
+    for k, m in enumerate(methods, 1):
+        variants.extend(_method_entry(m, f"{where} [[methods]] #{k}"))
+    timeout = doc.get("run_timeout", 1800.0)
+    if not isinstance(timeout, (int, float)) or isinstance(timeout, bool) or not timeout > 0:
+        raise InputError(f"{where}: 'run_timeout' {timeout!r} is not a positive number of seconds")
+    baseline = doc.get("baseline", "gh")
+    if baseline is not None and not isinstance(baseline, str):
+        raise InputError(f"{where}: 'baseline' is not a variant label")
+    try:
+        seeds = parse_seeds(doc["seeds"])
+        omegas = parse_floats(doc.get("omega", 0.5), name="omega", lo=0.0, hi=1.0)
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}") from None
+    return Experiment(
+        instances=tuple(instances), variants=tuple(variants), seeds=tuple(seeds), omegas=tuple(omegas),
+        options=options, baseline=baseline or None, run_timeout=float(timeout), title=str(doc.get("title", "")),
+    )
+
+
+def _no_unknown(table: Mapping[str, Any], known: set[str], where: str) -> None:
+    for key in table:
+        if key not in known:
+            near = difflib.get_close_matches(key, sorted(known), n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise InputError(f"{where}: unknown key {key!r}{hint}")
+
+
+def _method_entry(m: Mapping[str, Any], where: str) -> Iterator[Variant]:
+    _no_unknown(m, _METHOD_KEYS, where)
+    name = m.get("method")
+    if not isinstance(name, str) or not name:
+        raise InputError(f"{where}: 'method' is missing or not a name")
+    params = m.get("params", {})
+    grid = m.get("grid", {})
+    if not isinstance(params, dict) or not isinstance(grid, dict):
+        raise InputError(f"{where}: 'params' and 'grid' must be tables")
+    for k, vals in grid.items():
+        if not isinstance(vals, list) or not vals:
+            raise InputError(f"{where}: grid {k!r} is not a non-empty list of values")
+        if k in params:
+            raise InputError(f"{where}: {k!r} is in both 'params' and 'grid'")
+    label = m.get("label")
+    if label is not None and not isinstance(label, str):
+        raise InputError(f"{where}: 'label' is not text")
+    names = list(grid)
+    for combo in itertools.product(*(grid[k] for k in names)) if names else [()]:
+        overrides = {**params, **dict(zip(names, combo, strict=True))}
+        text = None
+        if label is not None:
+            try:
+                text = label.format(**{k: format_value(v) for k, v in overrides.items()})
+            except (KeyError, IndexError, ValueError) as exc:
+                raise InputError(f"{where}: label {label!r} names an unknown parameter ({exc})") from None
+            if names and text == label:
+                raise InputError(f"{where}: label {label!r} must name the grid's parameters, e.g. '{{{names[0]}}}'")
+        try:
+            yield variant(name, overrides, name=text)
+        except InputError as exc:
+            raise InputError(f"{where}: {exc}") from None
