@@ -91,10 +91,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     # Built once, here, so that a bad parameter or engine is refused before any work; the run uses them.
     policy = make_policy(variant.method, dict(variant.overrides))
     engine = load_engine(opts.engine)
+    engine.check(opts)  # the engine's own settings, before the settings line is echoed
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the run files")
     out = Path(args.out)
-    check_out(out, force=args.force)
+    check_out(out, kind="run", force=args.force)
     instance = _load_instance(args)
     stop = stop_rule(instance, opts)
     for line in _demand_lines(instance, opts):
@@ -115,7 +116,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise
     finally:
         progress.close()
-    with term.deferred():  # a SIGTERM now waits until the run files are written
+    with term.deferred():  # SIGTERM and Ctrl-C now wait until the run files are written, all of them
         summary = write_run(out, result, instance=instance, method=variant.label, objective=objective,
                             opts=opts, write_events=args.events)
     w, y = summary["W_min"]["mean"], summary["Y_min"]["mean"]
@@ -130,7 +131,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     for note in summary["notes"]:
         print(f"note: {note}")
     print(f"wrote {out / 'passengers.csv'}, decisions.csv, summary.json")
-    if result.end_reason.kind is EndKind.INTERRUPTED:
+    if result.end_reason.kind is EndKind.INTERRUPTED or term.interrupted:
         return 130
     if result.end_reason == EndReason(EndKind.STOPPED, cause=_SIGTERM_REASON) or term.received:
         return 143
@@ -150,18 +151,22 @@ class _Sigterm:
     The one SIGTERM handler of ``rsopt run``, ``compare`` and ``reproduce``. ``raising()`` turns the
     signal into ``stop()`` (a run: :class:`RunStopped`, and the simulator keeps a partial run; a
     sweep: :class:`_Terminated`, and the sweep keeps its finished runs); ``deferred()`` only records
-    it, so that the files being written are written whole.
+    it, and a Ctrl-C too (``interrupted``), so that the files being written are written whole.
     """
 
     def __init__(self, stop: Callable[[], BaseException]) -> None:
         self.stop = stop
         self.received = False
+        self.interrupted = False
         self._defer = False
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.received = True
         if not self._defer:
             raise self.stop()
+
+    def _hold(self, signum: int, frame: Any) -> None:
+        self.interrupted = True
 
     @contextmanager
     def _installed(self, defer: bool) -> Iterator[None]:
@@ -171,10 +176,17 @@ class _Sigterm:
         old = signal.getsignal(signal.SIGTERM)
         self._defer = defer
         signal.signal(signal.SIGTERM, self._handle)
+        # Ctrl-C is held only where it would interrupt (a caller may have it ignored, as a background job does).
+        old_int = signal.getsignal(signal.SIGINT)
+        hold = defer and old_int is signal.default_int_handler
+        if hold:
+            signal.signal(signal.SIGINT, self._hold)
         try:
             yield
         finally:
             signal.signal(signal.SIGTERM, old)
+            if hold:
+                signal.signal(signal.SIGINT, old_int)
 
     def raising(self) -> AbstractContextManager[None]:
         return self._installed(defer=False)
@@ -280,7 +292,7 @@ def _sweep(exp: Experiment, args: argparse.Namespace, *, scheduler: str | None =
                               force=args.force, progress=not args.quiet, alarm=True)
     with term.deferred():  # a SIGTERM now waits until the tables and the report are written
         runs = write_results(done, command=command, preface=preface)
-    return runs, 143 if term.received else 130 if done.stopped else 0
+    return runs, 143 if term.received else 130 if done.stopped or term.interrupted else 0
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -472,6 +484,14 @@ def _for_command_line(exc: InputError) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C while the parser is built or the arguments read: no traceback
+        print("rsopt: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     try:

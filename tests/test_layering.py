@@ -20,7 +20,7 @@ LEVELS = [
     ("rsopt.core",),
     ("rsopt.engines",),
     ("rsopt.experiment",),
-    ("rsopt.cli", "rsopt.cli_check"),
+    ("rsopt.cli", "rsopt.cli_check", "rsopt.launch"),
     ("solvers", "baselines", "instances"),
 ]
 

@@ -33,12 +33,15 @@ def field_types(cls: type) -> dict[str, Any]:
     return {f.name: hints[f.name] for f in dataclasses.fields(cls) if f.init}
 
 
-def configure(cls: type[T], overrides: Mapping[str, Any] | None, *, method: str, base: T | None = None) -> T:
+def configure(cls: type[T], overrides: Mapping[str, Any] | None, *, method: str, base: T | None = None,
+              owner: str | None = None) -> T:
     """``base`` (or ``cls()``) with ``overrides`` applied, each value coerced to its field's type.
 
     An unknown name or a value that does not fit its field is an :class:`InputError` naming the
-    method, the parameter and what was expected; the dataclass's own validation then runs.
+    method (or ``owner``, the words that name what the settings belong to, e.g. ``"sumo engine"``), the
+    parameter and what was expected; the dataclass's own validation then runs.
     """
+    who = owner or f"method {method!r}"
     types_ = field_types(cls)
     changes: dict[str, Any] = {}
     for key, raw in (overrides or {}).items():
@@ -46,8 +49,8 @@ def configure(cls: type[T], overrides: Mapping[str, Any] | None, *, method: str,
             near = difflib.get_close_matches(key, list(types_), n=1)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             known = ", ".join(sorted(types_)) or "none"
-            raise InputError(f"method {method!r}: unknown parameter {key!r}{hint}; known: {known}")
-        changes[key] = coerce(raw, types_[key], what=f"method {method!r}: parameter {key}")
+            raise InputError(f"{who}: unknown parameter {key!r}{hint}; known: {known}")
+        changes[key] = coerce(raw, types_[key], what=f"{who}: parameter {key}")
     obj = base if base is not None else cls()
     return dataclasses.replace(obj, **changes)  # type: ignore[type-var]
 

@@ -115,10 +115,19 @@ class Engine(Protocol):
     files and the metrics come from the same code whichever engine moved the vehicles.
     """
 
+    name: str
+
+    def check(self, opts: RunOptions) -> object:
+        """Refuse, with an :class:`InputError`, the options of a run this engine cannot take (its own
+        settings in ``opts.engine_options`` included), before anything is created or run."""
+        ...
+
     def __call__(
         self, instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
         stop: StopRule, seed: int, opts: RunOptions, monitor: Monitor | None,
-    ) -> RunResult: ...
+    ) -> RunResult:
+        """Run ``policy`` on the instance under the decision contract (:mod:`rsopt.engines.contract`)."""
+        ...
 
 
 def engine_names() -> list[str]:

@@ -508,15 +508,30 @@ def simulate(
     ).run()
 
 
-def builtin_engine(
-    instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
-    stop: StopRule, seed: int, opts: RunOptions, monitor: Monitor | None,
-) -> RunResult:
-    """The built-in discrete-event engine (:mod:`rsopt.engines.builtin`)."""
-    return simulate(
-        instance.network, fleet, requests, policy, objective, stop=stop, seed=seed, check=opts.check,
-        speed_factor_sigma=opts.speed_factor_sigma, monitor=monitor,
-    )
+class BuiltinEngine:
+    """The built-in discrete-event engine (:class:`Simulator`)."""
+
+    name = "builtin"
+
+    def check(self, opts: RunOptions) -> None:
+        """Refuse what this engine cannot take: it has no settings of its own."""
+        if opts.engine_options:
+            given = ", ".join(f"{k}={v}" for k, v in opts.engine_options)
+            raise InputError(f"engine_option {given}: the builtin engine has no settings (engine options are the "
+                             "sumo engine's: docs/sumo.md)", param="engine_option")
+
+    def __call__(
+        self, instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
+        stop: StopRule, seed: int, opts: RunOptions, monitor: Monitor | None,
+    ) -> RunResult:
+        self.check(opts)
+        return simulate(
+            instance.network, fleet, requests, policy, objective, stop=stop, seed=seed, check=opts.check,
+            speed_factor_sigma=opts.speed_factor_sigma, monitor=monitor,
+        )
 
 
-__all__ = ["Simulator", "builtin_engine", "simulate"]
+builtin_engine = BuiltinEngine()
+
+
+__all__ = ["BuiltinEngine", "Simulator", "builtin_engine", "simulate"]

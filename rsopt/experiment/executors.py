@@ -8,6 +8,7 @@ depend on where it ran, wall-time columns aside. The pool and Dask executors han
 from __future__ import annotations
 
 import math
+import os
 import signal
 import threading
 import time
@@ -30,6 +31,8 @@ from rsopt.experiment.store import failed_record, run_record
 
 #: Seconds past a run's wall-time limit at which the alarm stops a run stuck inside one decision.
 ALARM_MARGIN_S = 60.0
+#: A wall-time limit longer than this (about three years) is no limit: no alarm is armed for it.
+MAX_ALARM_S = 1e8
 
 
 class _Deadline:
@@ -60,8 +63,9 @@ def run_alarm(run_timeout: float | None) -> Iterator[None]:
     own process it is the caller's choice (``execute(..., alarm=True)``; ``rsopt compare`` makes it).
     Signals reach the main thread only: elsewhere (a Dask worker's thread) this does nothing.
     """
-    if not run_timeout or threading.current_thread() is not threading.main_thread() or not hasattr(signal, "SIGALRM"):
-        yield
+    if (not run_timeout or not run_timeout + ALARM_MARGIN_S < MAX_ALARM_S
+            or threading.current_thread() is not threading.main_thread() or not hasattr(signal, "SIGALRM")):
+        yield  # no limit worth a timer (``inf``, ``1e300``: setitimer cannot hold them), or no signals here
         return
 
     def _fire(signum: int, frame: Any) -> None:
@@ -111,17 +115,29 @@ def execute(spec: RunSpec, run_timeout: float | None = None, report: Callable[[f
                       wall=time.perf_counter() - t0)
 
 
-def _worker_init() -> None:
-    """Pool workers die with the sweep (Linux) and leave SIGINT to the parent, which cancels them."""
+def _worker_init(sweep_pid: int) -> None:
+    """Pool workers die with the sweep and leave SIGINT to the sweep, which cancels them.
+
+    A worker's parent is the fork server, not the sweep, and every worker holds the fork server's
+    "parent alive" pipe open: once the sweep is gone (even by SIGKILL) neither would ever notice. So a
+    worker watches the sweep's process itself and exits when it is gone; the fork server and the
+    resource tracker then see their pipes close and end too.
+    """
     # The executor started these processes: setting their signal dispositions is its business.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    try:
-        import ctypes
+    threading.Thread(target=_watch, args=(sweep_pid,), name="rsopt-sweep-watch", daemon=True).start()
 
-        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+
+def _watch(pid: int, every_s: float = 1.0) -> None:
+    while True:
+        time.sleep(every_s)
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            os._exit(1)  # the sweep is gone: its records are what counts, this run is redone by a resume
+        except PermissionError:  # the pid belongs to another user now: ours is gone
+            os._exit(1)
 
 
 def _pool_execute(spec: RunSpec, run_timeout: float | None) -> dict[str, Any]:
@@ -142,7 +158,8 @@ def run_pool(todo: Sequence[RunSpec], workers: int, run_timeout: float | None,
         ctx = server
     else:
         ctx = mp.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                               initargs=(os.getpid(),))
     pending: dict[Future[dict[str, Any]], RunSpec] = {}
     queue = list(todo)
     try:
@@ -169,26 +186,32 @@ def run_pool(todo: Sequence[RunSpec], workers: int, run_timeout: float | None,
                 p.terminate()
 
 
-def run_dask(todo: Sequence[RunSpec], scheduler: str, run_timeout: float | None,
-             done: Callable[[dict[str, Any]], None]) -> None:
-    """Execute ``todo`` on the Dask cluster at ``scheduler`` (errors name the parameter ``scheduler``)."""
+def connect_dask(scheduler: str) -> Any:
+    """A client of the Dask cluster at ``scheduler`` (errors name the parameter ``scheduler``).
+
+    dask.distributed is optional (``rsopt[cluster]``), so it is imported here, when a cluster is asked for.
+    """
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:
         raise InputError("scheduler needs dask.distributed: pip install 'rsopt[cluster]'", param="scheduler") from None
     try:
-        client = Client(scheduler, timeout="20s")
+        return Client(scheduler, timeout="20s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise InputError(f"scheduler {scheduler!r}: cannot reach the Dask scheduler ({exc})",
                          param="scheduler") from None
-    try:
-        futures = {client.submit(execute, s, run_timeout, key=f"rsopt-{s.key}", pure=False): s for s in todo}
-        for f in as_completed(list(futures)):
-            s = futures[f]
-            try:
-                rec = f.result()
-            except Exception as exc:  # noqa: BLE001
-                rec = failed_record(s, f"error: the Dask task failed ({type(exc).__name__}: {exc})")
-            done(rec)
-    finally:
-        client.close()
+
+
+def run_dask(todo: Sequence[RunSpec], client: Any, run_timeout: float | None,
+             done: Callable[[dict[str, Any]], None]) -> None:
+    """Execute ``todo`` on the Dask cluster of ``client`` (:func:`connect_dask`); the caller closes it."""
+    from distributed import as_completed
+
+    futures = {client.submit(execute, s, run_timeout, key=f"rsopt-{s.key}", pure=False): s for s in todo}
+    for f in as_completed(list(futures)):
+        s = futures[f]
+        try:
+            rec = f.result()
+        except Exception as exc:  # noqa: BLE001
+            rec = failed_record(s, f"error: the Dask task failed ({type(exc).__name__}: {exc})")
+        done(rec)

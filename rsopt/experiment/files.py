@@ -8,9 +8,10 @@ parameter ``out`` (``InputError.param``); the CLI calls it ``--out``.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -43,16 +44,71 @@ def atomic_write(path: Path, text: str) -> None:
         raise
 
 
-def check_out(out: Path, *, force: bool = False) -> None:
-    """Check, without creating anything, that ``out`` can take a run's files.
+def write_files(folder: Path, files: Mapping[str, str], *, remove: Sequence[str] = ()) -> None:
+    """Write several files of one folder as one change: all or none of them.
 
-    A folder that holds a finished run (``summary.json``) is refused unless ``force`` is given.
+    Every file is written to a temporary name first; only when all are written (a full disk fails
+    here, and leaves the folder as it was) are they renamed into place, and the files of ``remove``
+    deleted. Renames in one folder need no space, so the folder never holds a mix of two versions
+    unless the process is killed between two renames (run it with signals deferred).
+    """
+    done: list[tuple[str, Path]] = []
+    try:
+        for name, text in files.items():
+            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
+            done.append((name, Path(tmp)))
+            os.fchmod(fd, 0o666 & ~_umask())
+            with os.fdopen(fd, "w", newline="") as fh:
+                fh.write(text)
+    except OSError as exc:
+        for _, tmp in done:
+            tmp.unlink(missing_ok=True)
+        raise InputError(f"out {str(folder)!r}: cannot write {', '.join(files)} ({exc.strerror}); "
+                         "nothing was written", param="out") from None
+    except BaseException:
+        for _, tmp in done:
+            tmp.unlink(missing_ok=True)
+        raise
+    for name, tmp in done:
+        os.replace(tmp, folder / name)
+    for name in remove:
+        (folder / name).unlink(missing_ok=True)
+
+
+#: What marks an output folder's kind: a comparison (``rsopt compare``, ``reproduce``) or a run.
+COMPARISON_MARKS = ("sweep.json", "runs")
+RUN_MARK = "summary.json"
+
+
+def folder_kind(out: Path) -> str | None:
+    """``"comparison"`` or ``"run"`` for a folder that holds one, else ``None``."""
+    if any((out / m).exists() for m in COMPARISON_MARKS):
+        return "comparison"
+    if (out / RUN_MARK).exists():
+        return "run"
+    return None
+
+
+def check_out(out: Path, *, kind: str = "run", force: bool = False, resume: bool = False) -> None:
+    """Check, without creating anything, that ``out`` can take the files of a ``kind`` (run or comparison).
+
+    A folder that holds the other kind is refused whatever the flags: neither command may overwrite
+    the other's files. One that holds the same kind needs ``force`` (a run) or ``resume``/``force``
+    (a comparison).
     """
     if out.exists() and not out.is_dir():
         raise InputError(f"out {str(out)!r}: cannot write there (a file, not a folder)", param="out")
-    if (out / "summary.json").exists() and not force:
+    held = folder_kind(out)
+    if held is not None and held != kind:
+        mark = "sweep.json" if held == "comparison" else RUN_MARK
+        raise InputError(f"out {str(out)!r} holds a {held} ({mark}), not a {kind}: give another folder",
+                         param="out")
+    if held == "run" and not force:
         raise InputError(f"out {str(out)!r} holds a run already (summary.json): add force to replace it, "
                          "or give another folder", param="out", mentions=("force",))
+    if held == "comparison" and not (resume or force):
+        raise InputError(f"out {str(out)!r} holds a comparison already: add resume to finish it, "
+                         "or force to start it again", param="out", mentions=("resume", "force"))
     parent = out
     while not parent.exists():
         parent = parent.parent
@@ -60,6 +116,42 @@ def check_out(out: Path, *, force: bool = False) -> None:
         raise InputError(f"out {str(out)!r}: cannot write there ({str(parent)!r} is a file)", param="out")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise InputError(f"out {str(out)!r}: cannot write there ({str(parent)!r} is not writable)", param="out")
+
+
+class FolderLock:
+    """One command at a time in an output folder: an advisory lock on ``.rsopt.lock`` inside it.
+
+    A second command on the same folder is refused in one line instead of repeating the first one's
+    work. The operating system drops the lock when the process ends, however it ends.
+    """
+
+    NAME = ".rsopt.lock"
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self._fd: int | None = None
+
+    def acquire(self) -> None:
+        path = self.folder / self.NAME
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        except OSError as exc:
+            raise InputError(f"out {str(self.folder)!r}: cannot write there ({exc.strerror})", param="out") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise InputError(f"out {str(self.folder)!r} is in use by another rsopt command (pid {holder}): "
+                             "wait for it to finish, or give another folder", param="out") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor drops the lock
+            self._fd = None
 
 
 @contextmanager
@@ -105,4 +197,5 @@ def json_default(o: Any) -> Any:
     return str(o)
 
 
-__all__ = ["atomic_path", "atomic_write", "check_out", "json_default", "prepare_out"]
+__all__ = ["FolderLock", "atomic_path", "atomic_write", "check_out", "folder_kind", "json_default", "prepare_out",
+           "write_files"]

@@ -18,7 +18,7 @@ from rsopt.core.metrics import passenger_table, summarize
 from rsopt.core.model import Objective, Policy
 from rsopt.core.records import Monitor, RunResult, StopRule
 from rsopt.engines.base import Engine, RunOptions, demand_until, load_engine, stop_rule
-from rsopt.experiment.files import atomic_write, json_default, prepare_out
+from rsopt.experiment.files import json_default, prepare_out, write_files
 
 VERSIONED = ("rsopt", "numpy", "scipy", "pandas", "networkx", "cvxpy", "highspy", "sumolib", "eclipse-sumo")
 
@@ -81,14 +81,14 @@ def write_run(
                                            opts=opts)
     summary["instance"] = instance.summary()
     summary["versions"] = package_versions()
-    atomic_write(out / "passengers.csv", passengers.to_csv(index=False, float_format="%.6f", lineterminator="\n"))
-    atomic_write(out / "decisions.csv", _decisions_csv(result.decisions))
+    files = {"passengers.csv": passengers.to_csv(index=False, float_format="%.6f", lineterminator="\n"),
+             "decisions.csv": _decisions_csv(result.decisions)}
     if write_events:
-        atomic_write(out / "events.csv", result.events.to_csv(index=False, float_format="%.6f",
-                                                              lineterminator="\n"))
-    else:  # an events.csv of an earlier run in this folder would not belong to this one
-        (out / "events.csv").unlink(missing_ok=True)
-    atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=json_default) + "\n")
+        files["events.csv"] = result.events.to_csv(index=False, float_format="%.6f", lineterminator="\n")
+    files["summary.json"] = json.dumps(summary, indent=2, default=json_default) + "\n"
+    # All or nothing: a full disk leaves the folder as it was; an events.csv of an earlier run in this
+    # folder would not belong to this one.
+    write_files(out, files, remove=() if write_events else ("events.csv",))
     return summary
 
 

@@ -121,10 +121,10 @@ def parse_seeds(text: str | Sequence[int] | int) -> list[int]:
         items = list(text)
         if not all(isinstance(s, int) and not isinstance(s, bool) for s in items) or not items:
             raise InputError(f"seeds {items!r} are not a list of whole numbers", param="seeds")
-        return sorted(set(items))
+        return _distinct_seeds(items, text)
     if not isinstance(text, str):
         raise InputError(f"seeds {text!r} are not a list of whole numbers or ranges", param="seeds")
-    out: set[int] = set()
+    out: list[int] = []
     for part in text.split(","):
         part = part.strip()
         m = re.fullmatch(r"(-?\d+)(?:\s*-\s*(-?\d+))?", part)
@@ -136,8 +136,19 @@ def parse_seeds(text: str | Sequence[int] | int) -> list[int]:
             raise InputError(f"seeds {text!r}: the range {part!r} is empty", param="seeds")
         if b - a > 100_000:
             raise InputError(f"seeds {text!r}: the range {part!r} is too long", param="seeds")
-        out.update(range(a, b + 1))
-    return sorted(out)
+        out.extend(range(a, b + 1))
+    return _distinct_seeds(out, text)
+
+
+def _distinct_seeds(seeds: Sequence[int], text: object) -> list[int]:
+    """``seeds`` sorted; a seed below 0 or given twice is refused (it would be counted twice)."""
+    negative = sorted({s for s in seeds if s < 0})
+    if negative:
+        raise InputError(f"seeds {text!r}: seed {negative[0]} is not an integer >= 0", param="seeds")
+    twice = sorted({s for s in seeds if seeds.count(s) > 1}) if len(set(seeds)) < len(seeds) else []
+    if twice:
+        raise InputError(f"seeds {text!r}: seed {twice[0]} is given twice", param="seeds")
+    return sorted(seeds)
 
 
 def parse_floats(text: str | Sequence[float] | float, *, name: str, lo: float, hi: float) -> list[float]:
@@ -163,19 +174,38 @@ def parse_floats(text: str | Sequence[float] | float, *, name: str, lo: float, h
         out.append(x)
     if not out:
         raise InputError(f"{name} is empty", param=name)
-    return list(dict.fromkeys(out))
+    twice = [x for x in dict.fromkeys(out) if out.count(x) > 1]
+    if twice:
+        raise InputError(f"{name} {text!r}: {twice[0]:g} is given twice", param=name)
+    return out
 
 
 def build_specs(
     instances: Sequence[str], variants: Sequence[Variant], seeds: Sequence[int], omegas: Sequence[float],
     options: RunOptions,
 ) -> list[RunSpec]:
-    """Every combination, in a fixed order (instance, ω, variant, seed)."""
+    """Every combination, in a fixed order (instance, ω, variant, seed); a setting given twice is refused.
+
+    A repeated instance, variant, seed or ω would enter the paired comparison twice and narrow its
+    interval on no new evidence.
+    """
     labels = [v.label for v in variants]
-    dup = sorted({x for x in labels if labels.count(x) > 1})
-    if dup:
-        raise InputError(f"method variants {', '.join(dup)} are given twice")
+    for what, items in (("method variant", labels), ("instance", list(instances)),
+                        ("seed", list(seeds)), ("omega", [f"{w:g}" for w in omegas])):
+        dup = sorted({str(x) for x in items if items.count(x) > 1})
+        if len(dup) == 1:
+            raise InputError(f"{what} {dup[0]} is given twice")
+        if dup:
+            raise InputError(f"{what}s {', '.join(dup)} are given twice")
+    n = len(instances) * len(omegas) * len(variants) * len(seeds)
+    if n > MAX_RUNS:
+        raise InputError(f"the sweep has {n:,} runs, more than {MAX_RUNS:,}: split it into smaller sweeps")
     return [RunSpec(i, v, s, w, options) for i in instances for w in omegas for v in variants for s in seeds]
+
+
+#: The most runs one sweep may hold: far beyond any study here (the reproduce grid has 78), and small
+#: enough that a typo in a grid (10^6 combinations) is refused at once instead of hanging for minutes.
+MAX_RUNS = 20_000
 
 
 @dataclass(frozen=True)

@@ -18,11 +18,10 @@ from typing import Any
 
 import pandas as pd
 
-from rsopt.core.errors import InputError
 from rsopt.core.instances import get_instance
 from rsopt.core.records import EndReason, StopRule
 from rsopt.engines.contract import short_note
-from rsopt.experiment.files import atomic_write, json_default, prepare_out
+from rsopt.experiment.files import FolderLock, atomic_write, check_out, json_default, prepare_out
 from rsopt.experiment.runner import package_versions
 from rsopt.experiment.spec import RunSpec
 
@@ -119,15 +118,20 @@ class SweepStore:
     def __init__(self, out: Path) -> None:
         self.out = out
         self.runs = out / "runs"
+        self._lock = FolderLock(out)
 
     def exists(self) -> bool:
         return (self.out / "sweep.json").exists() or (self.runs.exists() and any(self.runs.iterdir()))
 
+    def check(self, *, resume: bool, force: bool) -> None:
+        """Refuse, creating nothing, a folder that cannot take this sweep (see :func:`check_out`)."""
+        check_out(self.out, kind="comparison", resume=resume, force=force)
+
     def prepare(self, specs: Sequence[RunSpec], settings: Mapping[str, Any], *, resume: bool, force: bool) -> None:
-        if self.exists() and not (resume or force):
-            raise InputError(f"out {str(self.out)!r} holds a comparison already: add resume to finish it, "
-                             "or force to start it again", param="out", mentions=("resume", "force"))
+        """Create the folder, take its lock (one sweep per folder), clear it for ``force``, write ``sweep.json``."""
+        self.check(resume=resume, force=force)
         prepare_out(self.out)
+        self._lock.acquire()
         self.runs.mkdir(exist_ok=True)
         if force and not resume:
             for p in self.runs.iterdir():
@@ -135,6 +139,10 @@ class SweepStore:
         doc = {"format": FORMAT, "settings": dict(settings), "versions": package_versions(),
                "runs": [s.to_json() for s in specs]}
         atomic_write(self.out / "sweep.json", json.dumps(doc, indent=1, default=str) + "\n")
+
+    def release(self) -> None:
+        """Give the folder's lock back (the process's end does it too)."""
+        self._lock.release()
 
     def _paths(self, key: str) -> tuple[Path, Path]:
         return self.runs / f"{key}.json", self.runs / f"{key}.passengers.csv"

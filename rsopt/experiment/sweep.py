@@ -26,9 +26,10 @@ from typing import Any
 import pandas as pd
 
 from rsopt.core.errors import InputError
+from rsopt.core.instances import get_instance
 from rsopt.core.records import EndKind
-from rsopt.engines.base import load_engine
-from rsopt.experiment.executors import execute, run_dask, run_pool
+from rsopt.engines.base import load_engine, stop_rule
+from rsopt.experiment.executors import connect_dask, execute, run_dask, run_pool
 from rsopt.experiment.files import atomic_write
 from rsopt.experiment.progress import SweepProgress
 from rsopt.experiment.report import method_table, paired_ratios, ratio_summary, report_markdown, write_figures
@@ -42,7 +43,7 @@ def default_workers() -> int:
 
 
 def run_sweep(
-    specs: Sequence[RunSpec], store: SweepStore, *, workers: int = 1, scheduler: str | None = None,
+    specs: Sequence[RunSpec], store: SweepStore, *, workers: int = 1, client: Any = None,
     run_timeout: float | None = None, progress: SweepProgress | None = None,
     records: dict[str, dict[str, Any]] | None = None, alarm: bool = False,
 ) -> list[dict[str, Any]]:
@@ -63,8 +64,8 @@ def run_sweep(
         progress.finished(rec["row"])
 
     if todo:
-        if scheduler:
-            run_dask(todo, scheduler, run_timeout, done)
+        if client is not None:
+            run_dask(todo, client, run_timeout, done)
         elif workers <= 1:
             for s in todo:
                 def report(t: float, m: int, s: RunSpec = s) -> None:
@@ -112,24 +113,58 @@ def run_experiment(
     the runs under way are dropped, the finished ones kept, and the result says ``stopped``.
     """
     specs = experiment.specs()
-    for e in {s.engine for s in specs}:
-        load_engine(e)
+    check_experiment(experiment, specs)
     workers = default_workers() if workers is None else workers
     if workers < 1:
         raise InputError(f"workers {workers} is not >= 1", param="workers")
     store = SweepStore(out)
-    store.prepare(specs, experiment.settings(), resume=resume, force=force)
-    records = finished_records(specs, store)
-    bar = SweepProgress(len(specs), len(records), enabled=progress)
+    store.check(resume=resume, force=force)
+    # The cluster is reached before the folder is touched: an unreachable one leaves the disk as it was.
+    client = connect_dask(scheduler) if scheduler else None
     stopped = False
     try:
-        run_sweep(specs, store, workers=workers, scheduler=scheduler, run_timeout=experiment.run_timeout,
-                  progress=bar, records=records, alarm=alarm)
-    except KeyboardInterrupt:  # the finished runs are saved already; a resume finishes the sweep
-        stopped = True
+        store.prepare(specs, experiment.settings(), resume=resume, force=force)
+        records = finished_records(specs, store)
+        bar = SweepProgress(len(specs), len(records), enabled=progress)
+        try:
+            run_sweep(specs, store, workers=workers, client=client, run_timeout=experiment.run_timeout,
+                      progress=bar, records=records, alarm=alarm)
+        except KeyboardInterrupt:  # the finished runs are saved already; a resume finishes the sweep
+            stopped = True
+        finally:
+            bar.close()
+    except BaseException:
+        store.release()
+        raise
     finally:
-        bar.close()
+        if client is not None:
+            client.close()
     return SweepRun(experiment, store, tuple(specs), records, stopped)
+
+
+def check_experiment(experiment: Experiment, specs: Sequence[RunSpec]) -> None:
+    """Refuse, before anything is written, what every run of the sweep would refuse one by one.
+
+    The engines and their options, each instance's stop rule under the sweep's options, the seeds,
+    the wall-time limit and the reference variant: a mistake in any of them is one line now rather
+    than a sweep of error rows.
+    """
+    if not specs:
+        raise InputError("the sweep has no runs (no instance, variant, seed or omega)")
+    for opts in dict.fromkeys(s.options for s in specs):
+        load_engine(opts.engine).check(opts)
+    for name, opts in dict.fromkeys((s.instance, s.options) for s in specs):
+        stop_rule(get_instance(name), opts)
+    negative = sorted({s.seed for s in specs if s.seed < 0})
+    if negative:
+        raise InputError(f"seeds: seed {negative[0]} is not an integer >= 0", param="seeds")
+    timeout = experiment.run_timeout
+    if timeout is not None and not timeout > 0:
+        raise InputError(f"run_timeout {timeout:g} is not a positive number of seconds", param="run_timeout")
+    labels = list(dict.fromkeys(s.variant.label for s in specs))
+    if experiment.baseline is not None and experiment.baseline not in labels:
+        raise InputError(f"baseline {experiment.baseline!r} is not a variant of the sweep (one of: "
+                         f"{', '.join(labels)}; '' for none)", param="baseline")
 
 
 def write_results(
@@ -139,17 +174,20 @@ def write_results(
     """Write the tables, report and figures of ``done`` (a partial report when it was stopped); return runs."""
     exp, out = done.experiment, done.store.out
     finished = done.finished
-    runs, passengers = write_tables(done.store, finished)
-    if len(runs):
-        if figures:
-            write_figures(out, runs, passengers, exp.baseline)
-        text = report_markdown(runs, exp.baseline, title=exp.title or "Comparison",
-                               command=command, versions=package_versions(), figures=figures,
-                               preface=preface(runs) if preface is not None else "")
-        if done.stopped:
-            text += (f"\n**Partial:** the sweep was stopped after {len(finished)} of {len(done.specs)} runs; "
-                     "run the same command with `--resume` to finish it.\n")
-        atomic_write(out / "report.md", text)
+    try:
+        runs, passengers = write_tables(done.store, finished)
+        if len(runs):
+            if figures:
+                write_figures(out, runs, passengers, exp.baseline)
+            text = report_markdown(runs, exp.baseline, title=exp.title or "Comparison",
+                                   command=command, versions=package_versions(), figures=figures,
+                                   preface=preface(runs) if preface is not None else "")
+            if done.stopped:
+                text += (f"\n**Partial:** the sweep was stopped after {len(finished)} of {len(done.specs)} runs; "
+                         "run the same command with `--resume` to finish it.\n")
+            atomic_write(out / "report.md", text)
+    finally:
+        done.store.release()  # the folder is free for the next command
     return runs
 
 

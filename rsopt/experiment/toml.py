@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import difflib
 import itertools
+import math
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,7 @@ from rsopt.core.errors import InputError
 from rsopt.core.methods import Variant, variant
 from rsopt.core.params import format_value
 from rsopt.engines.base import RunOptions, load_engine
-from rsopt.experiment.spec import OPTION_FLAGS, Experiment, parse_floats, parse_seeds
+from rsopt.experiment.spec import MAX_RUNS, OPTION_FLAGS, Experiment, parse_floats, parse_seeds
 
 try:
     import tomllib
@@ -31,7 +32,10 @@ def load_experiment(path: str | Path) -> Experiment:
     """Read a TOML experiment file; any mistake is one :class:`InputError` line naming the file and the key."""
     p = Path(path)
     try:
-        doc = tomllib.loads(p.read_text())
+        # utf-8-sig: a byte-order mark (as some editors write one) is not TOML's business.
+        doc = tomllib.loads(p.read_text(encoding="utf-8-sig"))
+    except IsADirectoryError:
+        raise InputError(f"{str(p)!r}: a folder, not a file") from None
     except OSError as exc:
         raise InputError(f"{str(p)!r}: cannot read it ({exc.strerror})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -46,6 +50,8 @@ def load_experiment(path: str | Path) -> Experiment:
         instances = [x.strip() for x in instances.split(",")]
     if not isinstance(instances, list) or not all(isinstance(x, str) and x for x in instances):
         raise InputError(f"{where}: 'instances' is not a list of instance names")
+    if not instances:
+        raise InputError(f"{where}: 'instances' is empty: name at least one instance")
     opts = doc.get("options", {})
     if not isinstance(opts, dict):
         raise InputError(f"{where}: 'options' is not a table")
@@ -68,10 +74,15 @@ def load_experiment(path: str | Path) -> Experiment:
     if not isinstance(methods, list) or not methods or not all(isinstance(m, dict) for m in methods):
         raise InputError(f"{where}: 'methods' is not a list of [[methods]] tables")
     variants: list[Variant] = []
+    # Counted before any variant is built: a grid of 10^6 combinations is refused at once.
+    combos = sum(_grid_size(m) for m in methods)
+    if combos > MAX_RUNS:
+        raise InputError(f"{where}: the [[methods]] grids hold {combos:,} variants, more than a sweep's "
+                         f"{MAX_RUNS:,} runs: split them into smaller sweeps")
     for k, m in enumerate(methods, 1):
         variants.extend(_method_entry(m, f"{where} [[methods]] #{k}"))
     timeout = doc.get("run_timeout", 1800.0)
-    if not isinstance(timeout, (int, float)) or isinstance(timeout, bool) or not timeout > 0:
+    if not isinstance(timeout, (int, float)) or isinstance(timeout, bool) or not timeout > 0 or timeout != timeout:
         raise InputError(f"{where}: 'run_timeout' {timeout!r} is not a positive number of seconds")
     baseline = doc.get("baseline", "gh")
     if baseline is not None and not isinstance(baseline, str):
@@ -85,6 +96,14 @@ def load_experiment(path: str | Path) -> Experiment:
         instances=tuple(instances), variants=tuple(variants), seeds=tuple(seeds), omegas=tuple(omegas),
         options=options, baseline=baseline or None, run_timeout=float(timeout), title=str(doc.get("title", "")),
     )
+
+
+def _grid_size(m: Any) -> int:
+    """How many variants a [[methods]] table's grid expands to (1 without a grid; checked later)."""
+    grid = m.get("grid", {}) if isinstance(m, dict) else {}
+    if not isinstance(grid, dict):
+        return 1
+    return math.prod(len(v) if isinstance(v, list) else 1 for v in grid.values())
 
 
 def _no_unknown(table: Mapping[str, Any], known: set[str], where: str) -> None:

@@ -38,14 +38,34 @@ if TYPE_CHECKING:
     from rsopt.engines.base import RunOptions
 
 
-def sumo_engine(
-    instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
-    stop: StopRule, seed: int, opts: RunOptions, monitor: Monitor | None,
-) -> RunResult:
+class SumoEngine:
     """The ``sumo`` engine (see the module docstring); settings from ``opts.engine_options``."""
-    settings = SumoSettings.from_options(dict(getattr(opts, "engine_options", ()) or ()))
-    if opts.speed_factor_sigma:
-        raise InputError("--speed-factor-sigma is a built-in engine setting; SUMO has its own traffic")
+
+    name = "sumo"
+
+    def check(self, opts: RunOptions) -> SumoSettings:
+        """The engine's settings from ``opts``; what it cannot take is refused before anything runs."""
+        settings = SumoSettings.from_options(dict(opts.engine_options))
+        if opts.speed_factor_sigma:
+            raise InputError("speed_factor_sigma is a built-in engine setting; SUMO has its own traffic",
+                             param="speed_factor_sigma")
+        return settings
+
+    def __call__(
+        self, instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
+        stop: StopRule, seed: int, opts: RunOptions, monitor: Monitor | None,
+    ) -> RunResult:
+        return _run(instance, fleet, requests, policy, objective, stop=stop, seed=seed, opts=opts,
+                    monitor=monitor, settings=self.check(opts))
+
+
+sumo_engine = SumoEngine()
+
+
+def _run(
+    instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
+    stop: StopRule, seed: int, opts: RunOptions, monitor: Monitor | None, settings: SumoSettings,
+) -> RunResult:
     algorithm = getattr(policy, "sumo_algorithm", None)
     if algorithm is not None and fleet.leave_time is not None and np.isfinite(fleet.leave_time).any():
         # SUMO's dispatchers would keep giving a taxi past its leave time new customers.
@@ -104,4 +124,4 @@ def sumo_engine(
             shutil.rmtree(folder, ignore_errors=True)
 
 
-__all__ = ["sumo_engine"]
+__all__ = ["SumoEngine", "sumo_engine"]

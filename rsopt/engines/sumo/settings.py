@@ -55,4 +55,4 @@ class SumoSettings:
 
     @staticmethod
     def from_options(options: Mapping[str, Any]) -> SumoSettings:
-        return configure(SumoSettings, options, method="sumo engine")
+        return configure(SumoSettings, options, method="sumo", owner="sumo engine")
