@@ -140,6 +140,41 @@ def two_vehicles() -> Scenario:
     return Scenario("two-vehicles", conformance_grid(), fleet, _requests(20.0), StopRule(end_time=END_S))
 
 
+@cache
+def _grid_11() -> RoadNetwork:
+    return grid_network(11, 11, 150.0, name="grid-11-like")
+
+
+def grid_scenario(seed: int = 1, *, end_s: float = END_S, vehicles: int = 7, capacity: int = 4,
+                  rate_per_min: float = 3.0) -> Scenario:
+    """A grid-11-like setting, seeded: the 11x11 grid of 150 m blocks, Poisson requests until ``end_s``.
+
+    Vehicles start and requests begin and end at points uniform over the edges (all of one length),
+    trips at least 100 m long; no warm-up.
+    """
+    net = _grid_11()
+    rng = np.random.default_rng([seed, 11])
+
+    def point() -> Point:
+        return net.edge_point(int(rng.integers(net.n_edges)), float(rng.uniform(1.0, 149.0)))
+
+    starts = tuple(point() for _ in range(vehicles))
+    times: list[float] = []
+    origins: list[Point] = []
+    dests: list[Point] = []
+    t = float(rng.exponential(60.0 / rate_per_min))
+    while t < end_s:
+        o, r = point(), point()
+        if net.distance(o, r) >= 100.0:
+            times.append(t)
+            origins.append(o)
+            dests.append(r)
+            t += float(rng.exponential(60.0 / rate_per_min))
+    fleet = Fleet(np.full(vehicles, capacity), np.full(vehicles, SPEED_MPS), starts)
+    requests = Requests(np.array(times), tuple(origins), tuple(dests), source=f"poisson {rate_per_min:g}/min")
+    return Scenario(f"grid-11-like-seed{seed}", net, fleet, requests, StopRule(end_time=end_s))
+
+
 def scenarios() -> list[Scenario]:
     """Every distinct scenario of :data:`CASES`, once each, in order."""
     return [one_vehicle(), one_vehicle(capacity=1), leaving_vehicle(), two_vehicles()]
@@ -335,5 +370,5 @@ def refusal(case: Case, engine: str) -> str | None:
     return None
 
 
-__all__ = ["CASES", "Case", "FaultyPolicy", "Scenario", "case", "conformance_grid", "leaving_vehicle", "one_vehicle",
-           "refusal", "run_scenario", "scenarios", "serve", "two_vehicles"]
+__all__ = ["CASES", "Case", "FaultyPolicy", "Scenario", "case", "conformance_grid", "grid_scenario", "leaving_vehicle",
+           "one_vehicle", "refusal", "run_scenario", "scenarios", "serve", "two_vehicles"]
