@@ -156,8 +156,8 @@ def _build(name: str) -> tuple[list[CheckResult], Policy | None]:
     except Exception as exc:
         return [CheckResult("build", Status.FAIL, f"factory() raised {_short(exc)}")], None
     if not isinstance(policy, Policy):
-        return [CheckResult("build", Status.FAIL, f"factory() returned a {type(policy).__name__}, not a Policy "
-                            "(it needs name, node_arrival_epochs, start and decide)")], None
+        return [CheckResult("build", Status.FAIL, f"factory() returned a value of type {type(policy).__name__}, "
+                            "not a Policy (it needs name, node_arrival_epochs, start and decide)")], None
     if not isinstance(policy.name, str) or not policy.name:
         return [CheckResult("build", Status.FAIL, f"the policy's name {policy.name!r} is not a non-empty string")], None
     if not isinstance(policy.node_arrival_epochs, bool):
