@@ -18,7 +18,7 @@ through them.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -68,9 +68,13 @@ def _at(edge: str, offset: float) -> Point:
     return net.edge_point(net.edge_index(edge), offset)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Scenario:
-    """A fixed small setting, instance-like: network, fleet, requests and stop rule, nothing seeded."""
+    """A fixed small setting, instance-like: network, fleet, requests and stop rule, nothing seeded.
+
+    Not frozen only because :class:`~rsopt.core.instances.InstanceLike` declares plain (settable)
+    attributes; nothing changes a scenario after it is made.
+    """
 
     name: str
     network: RoadNetwork
@@ -78,23 +82,16 @@ class Scenario:
     requests: Requests
     stop: StopRule
     sumo_net: Path | None = None  # the sumo engine generates a network from ``network``
+    # What InstanceLike asks of an instance, from the above.
+    rate_per_min: float = field(init=False)
+    warmup_s: float = field(init=False)
+    deliveries: int | None = field(init=False)
+    end_time_s: float | None = field(init=False)
 
-    @property
-    def rate_per_min(self) -> float:
+    def __post_init__(self) -> None:
         span = float(self.requests.time[-1]) if len(self.requests) else 0.0
-        return 60.0 * len(self.requests) / span if span > 0 else 1.0
-
-    @property
-    def warmup_s(self) -> float:
-        return self.stop.warmup
-
-    @property
-    def deliveries(self) -> int | None:
-        return self.stop.deliveries
-
-    @property
-    def end_time_s(self) -> float | None:
-        return self.stop.end_time
+        self.rate_per_min = 60.0 * len(self.requests) / span if span > 0 else 1.0
+        self.warmup_s, self.deliveries, self.end_time_s = self.stop.warmup, self.stop.deliveries, self.stop.end_time
 
     def make_fleet(self, seed: int, vehicles: int | None = None, capacity: int | None = None) -> Fleet:
         """The scenario's fleet (the seed changes nothing; ``vehicles`` keeps the first ones)."""
