@@ -60,6 +60,11 @@ class DictAnswer(Quiet):
         return {}
 
 
+class ListStats(Quiet):
+    def decide(self, state, events):
+        return Decision(serve(state), stats={"picked": [1, 2]})
+
+
 class ChangesTheView(Quiet):
     def decide(self, state, events):
         object.__setattr__(state, "time", state.time + 1.0)
@@ -96,6 +101,10 @@ def make_dict_answer():
     return DictAnswer("broken-answer")
 
 
+def make_list_stats():
+    return ListStats("broken-stats")
+
+
 def make_changes_view():
     return ChangesTheView("broken-view")
 
@@ -119,6 +128,7 @@ def make_not_a_policy():
 BROKEN_ENTRY_POINTS = """\
 [rsopt.methods]
 broken-answer = rsopt_broken_methods:make_dict_answer
+broken-stats = rsopt_broken_methods:make_list_stats
 broken-view = rsopt_broken_methods:make_changes_view
 broken-contract = rsopt_broken_methods:make_contract
 broken-random = rsopt_broken_methods:make_alternating
@@ -215,6 +225,7 @@ def test_example_runs_in_compare(installed, tmp_path, capsys):
 
 @pytest.mark.parametrize(("method", "case", "detail"), [
     ("broken-answer", "builtin: answers", "answered a dict, not None or a Decision"),
+    ("broken-stats", "builtin: answers", "Decision.stats['picked'] is a list, not a number or a short string"),
     ("broken-view", "builtin: state view", "the policy changed the time"),
     ("broken-contract", "builtin: run", "policy error: policy 'broken-contract': vehicle"),
     ("broken-random", "builtin: deterministic", "seed 1 twice: passenger row"),
@@ -300,3 +311,15 @@ def test_pip_installed_example_passes_rsopt_check_method(tmp_path):
                           text=True, env=env, cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert proc.stdout.splitlines()[0] == "ok  build"
+
+
+SHIPPED = ["nearest", "gh", "gh-paper", "fh-milp", "rhc", "rhc-enum", "rhc-milp", "rhc-paper", "rhc-paper-enum",
+           "rhc-paper-milp", "sumo-greedy", "sumo-greedyClosest", "sumo-greedyShared", "sumo-routeExtension"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_shipped_method_passes_check(name):
+    """The shipped methods keep the plug point's rules under both engines (SUMO's dispatchers skip the built-in one)."""
+    results = check_method(name)
+    assert passed(results), [r.line() for r in results if r.failed]

@@ -9,7 +9,8 @@ A method of one's own (``docs/extending.md``) plugs in through the entry-point g
   same settings, and an unknown parameter is refused;
 - per engine, on a grid-11-like generated setting (:func:`rsopt.engines.conformance.grid_scenario`,
   300 s) under the invariant checks: ``run`` (no :class:`PolicyError`, no invariant broken, no
-  exception), ``answers`` (every answer ``None`` or a :class:`~rsopt.core.model.Decision`),
+  exception), ``answers`` (every answer ``None`` or a :class:`~rsopt.core.model.Decision` of the
+  declared field types: the contract checks the plans, the decision log takes numbers and strings),
   ``state view`` (the view, the batch and the network come back unchanged), ``deterministic`` (the
   same seed twice gives the same passenger table), and one ``scenario`` line per conformance scenario
   (:func:`rsopt.engines.conformance.scenarios`: capacity one, a leaving vehicle, two vehicles).
@@ -24,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any
@@ -114,9 +115,10 @@ class _Guard:
             what = [k for k in before if before[k] != after[k]]
             if what:
                 self.changed = f"t={state.time:g} s: the policy changed {', '.join(what)}"
-        if answer is not None and not isinstance(answer, Decision):
+        wrong = _wrong_answer(answer)
+        if wrong:
             if not self.bad_answer:
-                self.bad_answer = f"t={state.time:g} s: answered a {type(answer).__name__}, not None or a Decision"
+                self.bad_answer = f"t={state.time:g} s: {wrong}"
             return None
         return answer
 
@@ -125,6 +127,27 @@ class _Guard:
         if self._network is not None and _network_print(self._network) != self._network_print:
             return "the policy changed the road network's arrays"
         return ""
+
+
+def _wrong_answer(answer: Any) -> str:
+    """What is wrong with an answer ('' if nothing): the engines and the decision log take these types only."""
+    if answer is None:
+        return ""
+    if not isinstance(answer, Decision):
+        return f"answered a {type(answer).__name__}, not None or a Decision"
+    if not isinstance(answer.controls, Mapping):
+        return f"Decision.controls is a {type(answer.controls).__name__}, not a mapping of vehicle ids to plans"
+    wake = answer.wake_at
+    if wake is not None and (isinstance(wake, bool) or not isinstance(wake, (int, float)) or math.isnan(wake)):
+        return f"Decision.wake_at {wake!r} is not None or a time"
+    if not isinstance(answer.kind, str):
+        return f"Decision.kind {answer.kind!r} is not a string"
+    if not isinstance(answer.stats, Mapping):
+        return f"Decision.stats is a {type(answer.stats).__name__}, not a mapping"
+    for key, value in answer.stats.items():
+        if not isinstance(value, (int, float, str, np.integer, np.floating)) and value is not None:
+            return f"Decision.stats[{key!r}] is a {type(value).__name__}, not a number or a short string"
+    return ""
 
 
 def _view_parts(state: StateView, events: Sequence[Event]) -> dict[str, Any]:
