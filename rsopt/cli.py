@@ -26,6 +26,7 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rsopt.cli_check import register as register_check_method
 from rsopt.core.errors import InputError, PolicyError, RunStopped
 from rsopt.core.instances import custom_instance, get_instance, instance_names
 from rsopt.core.methods import method_names
@@ -196,11 +197,16 @@ class _Sigterm:
 
 
 def _demand_lines(instance: Any, opts: Any) -> list[str]:
-    """What reading the user's trips kept and dropped, and what is odd about the replay or the rate."""
-    report = instance.summary().get("demand_report") or {}
-    if report.get("kind") != "tlc" or not instance.name.startswith("custom:"):
+    """What reading the user's network and trips kept and dropped, and what is odd about the replay or the rate."""
+    if not instance.name.startswith("custom:"):
         return []
     lines = []
+    drops = instance.network.report
+    if drops is not None and drops.dropped_edges:  # parts no vehicle could reach or leave, closed edges, ...
+        lines.append(f"network {instance.network.name}: {drops.describe()}")
+    report = instance.summary().get("demand_report") or {}
+    if report.get("kind") != "tlc":
+        return lines
     part = report.get("replay") or report.get("pairs")
     if part:
         dropped = ", ".join(f"{reason} {n}" for reason, n in part["dropped"].items() if n)
@@ -241,6 +247,7 @@ def _settings_line(instance: Any, opts: Any, stop: Any, args: argparse.Namespace
 def _experiment_from_args(args: argparse.Namespace) -> Experiment:
     from rsopt.core.methods import parse_variants
     from rsopt.experiment.spec import parse_floats, parse_seeds
+    from rsopt.experiment.sweep import check_baseline
     from rsopt.experiment.toml import load_experiment
 
     given = [f"--{k.replace('_', '-')}" for k in ("instance", "methods", "seeds") if getattr(args, k)]
@@ -255,6 +262,8 @@ def _experiment_from_args(args: argparse.Namespace) -> Experiment:
             exp = replace(exp, run_timeout=args.run_timeout)
         if args.baseline is not None:
             exp = replace(exp, baseline=args.baseline or None)
+            if args.baseline:
+                check_baseline(args.baseline, [v.label for v in exp.variants])
         return exp
     missing = [f for f in ("--instance", "--methods", "--seeds") if f not in given]
     if missing:
@@ -266,8 +275,11 @@ def _experiment_from_args(args: argparse.Namespace) -> Experiment:
     names = [x.strip() for x in args.instance.split(",")]
     for n in names:
         get_instance(n)  # an unknown name is one line now, not a failed row per run
+    variants = parse_variants(args.methods)
+    if args.baseline:  # asked for by name: it must be one of the variants (the default gh need not be)
+        check_baseline(args.baseline, [v.label for v in variants])
     return Experiment(
-        instances=tuple(names), variants=tuple(parse_variants(args.methods)),
+        instances=tuple(names), variants=tuple(variants),
         seeds=tuple(parse_seeds(args.seeds)),
         omegas=tuple(parse_floats(args.omega, name="omega", lo=0.0, hi=1.0)), options=opts,
         baseline=(args.baseline if args.baseline is not None else "gh") or None, run_timeout=timeout,
@@ -453,6 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=cmd_reproduce)
 
+    register_check_method(sub)
     for ep in sorted(entry_points(group="rsopt.commands"), key=lambda e: e.name):
         ep.load()(sub)
     return parser

@@ -44,11 +44,11 @@ def outcome(runs: pd.DataFrame) -> pd.DataFrame:
 
 # ------------------------------------------------------------------------------------------ parsing
 def test_seeds_lists_and_ranges() -> None:
-    """Seeds are read as lists, ranges and mixtures, sorted and without repeats."""
+    """Seeds are read as lists, ranges and mixtures, sorted; a seed given twice is refused (issue 19)."""
     assert parse_seeds("1-3") == [1, 2, 3]
-    assert parse_seeds("5, 1-2,2") == [1, 2, 5]
+    assert parse_seeds("5, 1-2") == [1, 2, 5]
     assert parse_seeds([3, 1]) == [1, 3]
-    for bad in ("", "1-", "3-1", "a", "1,,2"):
+    for bad in ("", "1-", "3-1", "a", "1,,2", "5, 1-2,2", "-1", [3, 3]):
         with pytest.raises(InputError):
             parse_seeds(bad)
 

@@ -6,34 +6,26 @@ import importlib.util
 
 import pytest
 
-from rsopt.core.errors import InputError, PolicyError
+from rsopt.core.errors import PolicyError
 from rsopt.core.methods import make_policy
-from rsopt.engines.conformance import CASES, FaultyPolicy, Scenario, refusal, run_scenario, scenarios
+from rsopt.engines.conformance import CASES, FaultyPolicy, refusal, run_scenario, scenarios
 
 HAVE_LIBSUMO = importlib.util.find_spec("libsumo") is not None
 SUMO = [pytest.mark.sumo, pytest.mark.skipif(not HAVE_LIBSUMO, reason="libsumo is not installed")]
-#: Fleet leave times under the sumo engine come with another branch; until then the engine refuses them.
-SUMO_LEAVING = pytest.mark.xfail(strict=True, raises=InputError,
-                                 reason="SUMO leaving vehicles land with the sumo split")
 
 
-def _leaves(s: Scenario) -> bool:
-    return s.fleet.leave_time is not None and bool((s.fleet.leave_time < float("inf")).any())
-
-
-def _under_both(items: list, scenarios_of: list[Scenario], ids: list[str]) -> list[object]:
+def _under_both(items: list, ids: list[str]) -> list[object]:
     """Each item under the built-in engine and, marked, under the sumo engine."""
     out = []
-    for item, scenario, name in zip(items, scenarios_of, ids, strict=True):
-        marks = [*SUMO, SUMO_LEAVING] if _leaves(scenario) else SUMO
+    for item, name in zip(items, ids, strict=True):
         out.append(pytest.param(item, "builtin", id=f"{name}-builtin"))
-        out.append(pytest.param(item, "sumo", marks=marks, id=f"{name}-sumo"))
+        out.append(pytest.param(item, "sumo", marks=SUMO, id=f"{name}-sumo"))
     return out
 
 
 SCENARIOS = scenarios()
-CASE_PARAMS = _under_both(list(CASES), [c.scenario() for c in CASES], [c.name for c in CASES])
-SCENARIO_PARAMS = _under_both(SCENARIOS, SCENARIOS, [s.name for s in SCENARIOS])
+CASE_PARAMS = _under_both(list(CASES), [c.name for c in CASES])
+SCENARIO_PARAMS = _under_both(SCENARIOS, [s.name for s in SCENARIOS])
 
 
 @pytest.mark.parametrize(("case", "engine"), CASE_PARAMS)

@@ -282,19 +282,12 @@ def _has_command(name: str) -> bool:
     return name in sub.choices
 
 
-#: Until rsopt/cli.py:build_parser calls cli_check.register (at the merge of this branch), the rsopt
-#: command lacks check-method: the strict xfail below says so, and the slow test waits for it.
-NOT_YET = "rsopt/cli.py:build_parser registers check-method at the merge (register_check_method(sub))"
-
-
-@pytest.mark.xfail(strict=True, reason=NOT_YET + "; then drop this mark")
 def test_rsopt_has_the_check_method_command():
     """``rsopt check-method`` is a subcommand of the rsopt command itself."""
     assert _has_command("check-method")
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not _has_command("check-method"), reason=NOT_YET)
 def test_pip_installed_example_passes_rsopt_check_method(tmp_path):
     """A real ``pip install`` of the example into a fresh venv, then ``rsopt check-method closest-first`` there."""
     venv = tmp_path / "venv"

@@ -72,6 +72,13 @@ class DropReport:
     dropped_edges: int = 0
     reasons: tuple[tuple[str, int], ...] = ()
 
+    def describe(self) -> str:
+        """One line: what was kept of the input and why the rest was dropped."""
+        kept_n, kept_e = self.input_nodes - self.dropped_nodes, self.input_edges - self.dropped_edges
+        why = ", ".join(f"{reason} {n}" for reason, n in self.reasons if n)
+        return (f"kept {kept_n} of {self.input_nodes} junctions and {kept_e} of {self.input_edges} edges"
+                + (f"; dropped edges: {why}" if why else ""))
+
     def as_dict(self) -> dict[str, object]:
         return {
             "input_nodes": self.input_nodes,

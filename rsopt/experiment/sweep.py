@@ -142,12 +142,19 @@ def run_experiment(
     return SweepRun(experiment, store, tuple(specs), records, stopped)
 
 
+def check_baseline(baseline: str, variants: Sequence[str]) -> None:
+    """Refuse a reference variant that was asked for and is not in the sweep (its ratios would be missing)."""
+    if baseline not in variants:
+        raise InputError(f"baseline {baseline!r} is not a variant of the sweep (one of: {', '.join(variants)}; "
+                         "'' for none)", param="baseline")
+
+
 def check_experiment(experiment: Experiment, specs: Sequence[RunSpec]) -> None:
     """Refuse, before anything is written, what every run of the sweep would refuse one by one.
 
-    The engines and their options, each instance's stop rule under the sweep's options, the seeds,
-    the wall-time limit and the reference variant: a mistake in any of them is one line now rather
-    than a sweep of error rows.
+    The engines and their options, each instance's stop rule under the sweep's options, the seeds and
+    the wall-time limit: a mistake in any of them is one line now rather than a sweep of error rows.
+    (A reference variant that was asked for is checked by :func:`check_baseline` where it is given.)
     """
     if not specs:
         raise InputError("the sweep has no runs (no instance, variant, seed or omega)")
@@ -161,10 +168,7 @@ def check_experiment(experiment: Experiment, specs: Sequence[RunSpec]) -> None:
     timeout = experiment.run_timeout
     if timeout is not None and not timeout > 0:
         raise InputError(f"run_timeout {timeout:g} is not a positive number of seconds", param="run_timeout")
-    labels = list(dict.fromkeys(s.variant.label for s in specs))
-    if experiment.baseline is not None and experiment.baseline not in labels:
-        raise InputError(f"baseline {experiment.baseline!r} is not a variant of the sweep (one of: "
-                         f"{', '.join(labels)}; '' for none)", param="baseline")
+
 
 
 def write_results(

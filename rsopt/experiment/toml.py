@@ -87,6 +87,10 @@ def load_experiment(path: str | Path) -> Experiment:
     baseline = doc.get("baseline", "gh")
     if baseline is not None and not isinstance(baseline, str):
         raise InputError(f"{where}: 'baseline' is not a variant label")
+    labels = [v.label for v in variants]
+    if "baseline" in doc and baseline and baseline not in labels:  # asked for: it must be one of them
+        raise InputError(f"{where}: 'baseline' {baseline!r} is not a variant of the sweep (one of: "
+                         f"{', '.join(labels)}; '' for none)")
     try:
         seeds = parse_seeds(doc["seeds"])
         omegas = parse_floats(doc.get("omega", 0.5), name="omega", lo=0.0, hi=1.0)
