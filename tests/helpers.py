@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -130,3 +134,14 @@ class RandomPolicy:
             controls[j] = plan
         wake = float(state.time + rng.uniform(1, 200)) if rng.random() < 0.3 else None
         return Decision(controls, wake_at=wake, kind="random")
+
+
+def _interruptible() -> None:
+    # A suite started as a background job inherits SIGINT ignored, and so would every child: give the
+    # child the default disposition, so that a test's Ctrl-C reaches it as it would from a terminal.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def rsopt_process(*args: str, **kw: Any) -> subprocess.Popen[Any]:
+    """``python -m rsopt.cli ARGS`` as a child process that Ctrl-C (SIGINT) interrupts, whatever ours does."""
+    return subprocess.Popen([sys.executable, "-m", "rsopt.cli", *args], preexec_fn=_interruptible, **kw)

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import rsopt_process
 
 from rsopt.cli import main
 
@@ -101,9 +102,8 @@ def test_a_run_folder_is_replaced_only_with_force(tmp_path: Path) -> None:
 def test_a_signal_writes_a_valid_partial_run(sig: signal.Signals, code: int, reason: str, tmp_path: Path) -> None:
     """SIGTERM and SIGINT mid-run both write a valid partial run (exit 143 / 130) whose end reason says so."""
     out = tmp_path / "r"
-    proc = subprocess.Popen([sys.executable, "-m", "rsopt.cli", "run", "--instance", "grid-11", "--method",
-                             "nearest", "--end-time", "500000", "--quiet", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = rsopt_process("run", "--instance", "grid-11", "--method", "nearest", "--end-time", "500000", "--quiet",
+                         "--out", str(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
         while not out.is_dir() and time.monotonic() < deadline and proc.poll() is None:
@@ -170,9 +170,8 @@ def test_atomic_path_keeps_the_old_file_when_the_writer_fails(tmp_path: Path) ->
 def test_sigkill_mid_run_leaves_no_partial_file(tmp_path: Path) -> None:
     """SIGKILL during a run leaves no run file and no temporary file (files are written whole, at the end)."""
     out = tmp_path / "r"
-    proc = subprocess.Popen([sys.executable, "-m", "rsopt.cli", "run", "--instance", "grid-11", "--method",
-                             "nearest", "--end-time", "500000", "--quiet", "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = rsopt_process("run", "--instance", "grid-11", "--method", "nearest", "--end-time", "500000", "--quiet",
+                         "--out", str(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
         while not out.is_dir() and time.monotonic() < deadline and proc.poll() is None:

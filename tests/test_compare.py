@@ -7,13 +7,13 @@ import math
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import rsopt_process
 
 from rsopt.cli import main
 from rsopt.core.errors import InputError
@@ -294,8 +294,7 @@ def test_alarm_stops_a_run_stuck_in_one_decision(monkeypatch: pytest.MonkeyPatch
 
 
 def _cli(*args: str, **kw: object) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "rsopt.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **kw)  # type: ignore[call-overload]
+    return rsopt_process(*args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
 SLOW_ARGS = ["compare", "--instance", "grid-11", "--methods", "gh,rhc", "--seeds", "1-4", "--deliveries", "25",

@@ -9,16 +9,22 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import signal
 import stat
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import rsopt_process
+from test_cli_catalogue import COMPARE, GRID, HEADER, NET, RUN, TOML, _argv, _check_one_line, make_inputs
 
-from rsopt.cli import main
+import rsopt.experiment.sweep as sweep_module
+from rsopt.cli import _Sigterm, main
 from rsopt.engines.sumo.netfile import read_sumo_network
-from tests.test_cli_catalogue import GRID, HEADER, NET, RUN, _argv, _check_one_line, make_inputs
 
 # Two trips of the shipped TLC head file that match the midtown network.
 ROW1 = ("2016-01-01 00:00:03,2016-01-01 00:06:19,"
@@ -37,10 +43,27 @@ def probe_inputs(tmp: Path) -> dict[str, str]:
         "semicolon": ("semi.csv", (HEADER + ROW1 + "\n" + ROW2 + "\n").replace(",", ";")),
         "iso": ("iso.csv", HEADER + ROW1.replace(" 00:", "T00:") + "\n" + ROW2.replace(" 00:", "T00:") + "\n"),
         "plain": ("plain.csv", HEADER + ROW1 + "\n" + ROW2 + "\n"),
+        "toml_neg_seeds": ("negseeds.toml", 'instances = ["grid-11"]\nseeds = [-3, 1]\n[[methods]]\nmethod = "gh"\n'),
+        "toml_end_in_warmup": ("warm.toml", 'instances = ["grid-11"]\nseeds = [1]\n[options]\nend_time_s = 120\n'
+                               '[[methods]]\nmethod = "gh"\n'),
+        "toml_no_instances": ("noinst.toml", 'instances = []\nseeds = [1]\n[[methods]]\nmethod = "gh"\n'),
+        "toml_baseline": ("base.toml", 'instances = ["grid-11"]\nseeds = [1]\nbaseline = "gh-paper"\n'
+                          '[[methods]]\nmethod = "gh"\n'),
+        "toml_huge_grid": ("huge.toml", 'instances = ["grid-11"]\nseeds = [1]\n[[methods]]\nmethod = "rhc"\n'
+                           f"[methods.grid]\nmu = {list(range(100))}\ngamma = {list(range(100))}\n"
+                           f"theta = {list(range(100))}\n"),
+        "toml_repeated": ("rep.toml", 'instances = ["grid-11", "grid-11"]\nseeds = [1]\n[[methods]]\n'
+                          'method = "gh"\n'),
+        "toml_inf_timeout": ("inf.toml", 'instances = ["grid-11"]\nseeds = [1]\nrun_timeout = inf\n[options]\n'
+                             'end_time_s = 300\nwarmup_s = 0\n[[methods]]\nmethod = "gh"\n'),
     }
     for key, (name, body) in own.items():
         (tmp / name).write_text(body)
         files[key] = str(tmp / name)
+    sweep = tmp / "old-sweep"
+    (sweep / "runs").mkdir(parents=True)
+    (sweep / "sweep.json").write_text('{"format": 2}\n')
+    files["old_sweep"] = str(sweep)
     if hasattr(os, "mkfifo"):
         os.mkfifo(tmp / "pipe.csv")
     files["fifo"] = str(tmp / "pipe.csv")
@@ -66,6 +89,29 @@ PROBE: list[tuple[str, list[str], str]] = [
     ("trips-one-row", [*NET, "--trips", "{one_row}"], "pass --rate to resample"),
     ("trips-timestamps-format", [*NET, "--trips", "{bad_time}"], "expected YYYY-MM-DD HH:MM:SS"),
     ("variant-empty-value", [*GRID, "--method", "rhc:mu="], "parameter 'mu' has no value (write mu=VALUE)"),
+    # probe 3: neither command overwrites the other's folder
+    ("run-into-a-comparison", [*GRID, "--out", "{old_sweep}", "--force"], "holds a comparison (sweep.json), not a run"),
+    ("compare-into-a-run", [*COMPARE, "--out", "{old_run}", "--resume"],
+     "holds a run (summary.json), not a comparison"),
+    ("compare-out-is-a-file", [*COMPARE, "--out", "{plain}"], "cannot write there (a file, not a folder)"),
+    # probe 4: a setting given twice
+    ("compare-repeated-instance", [*COMPARE, "--instance", "grid-11,grid-11"], "instance grid-11 is given twice"),
+    ("compare-repeated-seed", [*COMPARE, "--seeds", "1-3,2"], "seed 2 is given twice"),
+    ("compare-repeated-omega", [*COMPARE, "--omega", "0.5,0.5"], "0.5 is given twice"),
+    ("toml-repeated-instance", [*TOML, "{toml_repeated}"], "instance grid-11 is given twice"),
+    # probe 5: what every run would refuse is refused once, before anything is written
+    ("compare-seed-negative", [*COMPARE, "--seeds=-1"], "seed -1 is not an integer >= 0"),
+    ("compare-end-time-in-warmup", [*COMPARE, "--end-time", "120"], "ends within grid-11's 1200 s warm-up"),
+    ("toml-seed-negative", [*TOML, "{toml_neg_seeds}"], "seed -3 is not an integer >= 0"),
+    ("toml-end-time-in-warmup", [*TOML, "{toml_end_in_warmup}"], "[options] end_time_s 120 s ends within"),
+    # probe 9, 13, 14: grids counted before they are built, no instance, an unknown reference
+    ("toml-huge-grid", [*TOML, "{toml_huge_grid}"], "hold 1,000,000 variants"),
+    ("toml-no-instances", [*TOML, "{toml_no_instances}"], "'instances' is empty"),
+    ("compare-unknown-baseline", [*COMPARE, "--baseline", "gh-paper"], "--baseline 'gh-paper' is not a variant"),
+    ("toml-unknown-baseline", [*TOML, "{toml_baseline}"], "'baseline' 'gh-paper' is not a variant"),
+    # probe 15: engine options the engine does not have
+    ("builtin-engine-option", [*GRID, "--engine-option", "step_s=abc"], "the builtin engine has no settings"),
+    ("compare-builtin-engine-option", [*COMPARE, "--engine-option", "step_s=1"], "the builtin engine has no settings"),
 ]
 
 
@@ -147,3 +193,199 @@ def test_an_edge_of_speed_zero_is_closed_not_unlimited(tmp_path: Path) -> None:
     assert "ab" not in net.edge_ids and len(net.edge_ids) == 7
     assert bool(np.all(np.isfinite(net.edge_speed)))
     assert net.report is not None and ("speed 0 (closed to traffic)", 1) in net.report.reasons
+
+
+SWEEP = ["compare", "--instance", "grid-11", "--methods", "gh", "--seeds", "1", "--end-time", "300", "--warmup", "0",
+         "--quiet", "--workers", "1"]
+
+
+@pytest.mark.parametrize("extra", [["--run-timeout", "inf"], ["--run-timeout", "1e300", "--workers", "2"]])
+def test_an_endless_run_timeout_is_no_limit(extra: list[str], tmp_path: Path) -> None:
+    """Probe 6: --run-timeout inf or 1e300 means no limit (setitimer overflowed, the workers died)."""
+    out = tmp_path / "cmp"
+    assert main([*SWEEP, "--out", str(out), *extra]) == 0
+    runs = pd.read_csv(out / "runs.csv")
+    assert list(runs["status"]) == ["ok"]
+
+
+def test_an_endless_run_timeout_in_toml_is_no_limit(tmp_path: Path) -> None:
+    """Probe 6, TOML: run_timeout = inf runs the sweep."""
+    files = probe_inputs(tmp_path)
+    out = tmp_path / "cmp"
+    assert main(["compare", "--config", files["toml_inf_timeout"], "--out", str(out), "--quiet", "--workers", "1"]) == 0
+    assert list(pd.read_csv(out / "runs.csv")["status"]) == ["ok"]
+
+
+def test_a_bad_scheduler_leaves_the_disk_as_it_was(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Probe 10: an unusable --scheduler is refused before the folder is touched, even with --force."""
+    pytest.importorskip("distributed")
+    fresh = tmp_path / "fresh"
+    assert main([*SWEEP, "--out", str(fresh), "--scheduler", "nosuch://x"]) == 2
+    assert not fresh.exists()
+    done = tmp_path / "done"
+    assert main([*SWEEP, "--out", str(done)]) == 0
+    before = snapshot(done)
+    capsys.readouterr()
+    assert main([*SWEEP, "--out", str(done), "--force", "--scheduler", "nosuch://x"]) == 2
+    _check_one_line(2, capsys.readouterr().err, "--scheduler 'nosuch://x': cannot reach the Dask scheduler")
+    assert snapshot(done) == before
+
+
+def test_a_toml_file_with_a_byte_order_mark_is_read(tmp_path: Path) -> None:
+    """Smaller one: a TOML file that begins with a UTF-8 byte-order mark reads as without it."""
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + b'instances = ["grid-11"]\nseeds = [1]\n[options]\nend_time_s = 300.0\n'
+                     b'warmup_s = 0.0\n[[methods]]\nmethod = "gh"\n')
+    assert main(["compare", "--config", str(path), "--out", str(tmp_path / "cmp"), "--quiet", "--workers", "1"]) == 0
+
+
+def test_resume_redoes_a_record_edited_by_hand(tmp_path: Path) -> None:
+    """Smaller one: --resume checks a record's own values, not only its passengers (an edit is redone)."""
+    out = tmp_path / "cmp"
+    assert main([*SWEEP, "--out", str(out)]) == 0
+    rec_path = next((out / "runs").glob("*.json"))
+    rec = json.loads(rec_path.read_text())
+    true_ws = rec["row"]["weighted_sum"]
+    rec["row"]["weighted_sum"] = 0.000001
+    rec_path.write_text(json.dumps(rec))
+    assert main([*SWEEP, "--out", str(out), "--resume"]) == 0
+    assert pd.read_csv(out / "runs.csv")["weighted_sum"].iloc[0] == pytest.approx(true_ws, rel=1e-5)
+
+
+def test_a_full_disk_writes_no_run_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """Probe 16: when the disk fills while the run files are written, the folder keeps the old run whole."""
+    out = tmp_path / "run"
+    args = [*_argv(RUN, {"tmp": str(tmp_path)}), "--instance", "grid-11", "--end-time", "300", "--warmup", "0",
+            "--quiet", "--out", str(out)]
+    assert main(args) == 0
+    before = snapshot(out)
+    real = os.fdopen
+    calls = {"n": 0}
+
+    def fill_up(fd: int, *a: object, **k: object) -> object:
+        calls["n"] += 1
+        if calls["n"] == 3:  # the third file of the run finds the disk full
+            os.close(fd)
+            raise OSError(28, "No space left on device")
+        return real(fd, *a, **k)
+
+    monkeypatch.setattr("rsopt.experiment.files.os.fdopen", fill_up)
+    capsys.readouterr()
+    assert main([*args, "--force", "--seed", "2"]) == 2
+    _check_one_line(2, capsys.readouterr().err.split("\n", 1)[-1], "No space left on device); nothing was written")
+    assert snapshot(out) == before
+
+
+def test_ctrl_c_while_the_run_files_are_written_waits_for_them(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Probe 2: SIGINT, like SIGTERM, waits while files are written (it mixed two runs' files)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)  # as from a terminal, whatever ours is
+    try:
+        term = _Sigterm(KeyboardInterrupt)
+        with term.deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGTERM)
+            written = True  # reached: neither signal broke into the block
+        assert written and term.interrupted and term.received
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _descendants(pid: int) -> set[int]:
+    """The processes below ``pid`` (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for path in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = path.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(path.parent.name))
+    out, todo = set(), [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.add(c)
+            todo.append(c)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+LONG_SWEEP = ["compare", "--instance", "grid-11", "--methods", "gh,nearest", "--seeds", "1-4", "--end-time",
+              "400000", "--warmup", "0", "--quiet", "--run-timeout", "600"]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_pool_workers_die_with_a_killed_sweep(tmp_path: Path) -> None:
+    """Probe 7: after SIGKILL of `compare --workers 2`, its workers, fork server and tracker end (they lived on)."""
+    out = tmp_path / "cmp"
+    proc = rsopt_process(*LONG_SWEEP, "--workers", "2", "--out", str(out), stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        below: set[int] = set()
+        while time.monotonic() < deadline and len(below) < 3:  # the fork server and two workers, at least
+            time.sleep(0.2)
+            below = _descendants(proc.pid)
+        assert len(below) >= 3, below
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(_alive(p) for p in below):
+        time.sleep(0.2)
+    assert not [p for p in below if _alive(p)]
+
+
+def test_a_second_sweep_in_the_same_folder_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Probe 17: one sweep per folder at a time: a second one (even with --resume) is refused in one line."""
+    out = tmp_path / "cmp"
+    proc = rsopt_process(*LONG_SWEEP, "--workers", "1", "--out", str(out), stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and not (out / "sweep.json").exists():
+            time.sleep(0.1)
+        for extra in ([], ["--resume"]):
+            capsys.readouterr()
+            assert main([*LONG_SWEEP, "--workers", "1", "--out", str(out), *extra]) == 2
+            _check_one_line(2, capsys.readouterr().err, "is in use by another rsopt command (pid")
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+
+
+def test_ctrl_c_while_rsopt_loads_is_one_line(tmp_path: Path) -> None:
+    """Probe 11: Ctrl-C in the first second (imports, the parser) ends with one line and 130, no traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "rsopt.launch", "instances"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, preexec_fn=lambda: signal.signal(signal.SIGINT,
+                                                                                               signal.SIG_DFL))
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the command finished before the signal came")
+    assert proc.returncode == 130 and err.strip() == "rsopt: interrupted", err
+
+
+def test_a_signal_while_the_tables_are_written_waits_for_them(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    """Probe 18: SIGTERM while compare writes its tables and report waits for them, then exits 143 with a hint."""
+    real = sweep_module.write_figures
+
+    def figures_then_signal(*a: object, **k: object) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        real(*a, **k)
+
+    monkeypatch.setattr(sweep_module, "write_figures", figures_then_signal)
+    out = tmp_path / "cmp"
+    assert main([*SWEEP, "--out", str(out)]) == 143
+    for name in ("runs.csv", "passengers.csv", "report.md"):
+        assert (out / name).is_file(), name
+    assert "add --resume to finish" in capsys.readouterr().err

@@ -131,6 +131,25 @@ class FolderLock:
         self.folder = folder
         self._fd: int | None = None
 
+    def check(self) -> None:
+        """Refuse a folder another command holds, creating nothing (a folder without a lock file is free)."""
+        try:
+            fd = os.open(self.folder / self.NAME, os.O_RDWR)
+        except OSError:
+            return
+        try:
+            self._take(fd)
+        finally:
+            os.close(fd)  # closing drops the probe's own lock
+
+    def _take(self, fd: int) -> None:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            raise InputError(f"out {str(self.folder)!r} is in use by another rsopt command (pid {holder}): "
+                             "wait for it to finish, or give another folder", param="out") from None
+
     def acquire(self) -> None:
         path = self.folder / self.NAME
         try:
@@ -138,12 +157,10 @@ class FolderLock:
         except OSError as exc:
             raise InputError(f"out {str(self.folder)!r}: cannot write there ({exc.strerror})", param="out") from None
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            self._take(fd)
+        except InputError:
             os.close(fd)
-            raise InputError(f"out {str(self.folder)!r} is in use by another rsopt command (pid {holder}): "
-                             "wait for it to finish, or give another folder", param="out") from None
+            raise
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         self._fd = fd

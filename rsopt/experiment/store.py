@@ -35,7 +35,7 @@ RUN_COLUMNS = [
 ]
 #: Columns that hold wall-clock measurements; everything else is a function of the inputs and the seed.
 WALL_COLUMNS = ["decision_ms_median", "decision_ms_p95", "decision_ms_max", "wall_s"]
-FORMAT = 1  # of the run records; a record of another format is redone
+FORMAT = 2  # of the run records (2: a checksum of the record itself); a record of another format is redone
 
 
 def run_record(spec: RunSpec, *, summary: dict[str, Any] | None, passengers: pd.DataFrame | None,
@@ -124,7 +124,9 @@ class SweepStore:
         return (self.out / "sweep.json").exists() or (self.runs.exists() and any(self.runs.iterdir()))
 
     def check(self, *, resume: bool, force: bool) -> None:
-        """Refuse, creating nothing, a folder that cannot take this sweep (see :func:`check_out`)."""
+        """Refuse, creating nothing, a folder in use or that cannot take this sweep (see :func:`check_out`)."""
+        if self.out.is_dir():
+            self._lock.check()
         check_out(self.out, kind="comparison", resume=resume, force=force)
 
     def prepare(self, specs: Sequence[RunSpec], settings: Mapping[str, Any], *, resume: bool, force: bool) -> None:
@@ -154,6 +156,8 @@ class SweepStore:
         csv = record.pop("passengers_csv")
         atomic_write(pas_path, csv)
         record["passengers_sha256"] = hashlib.sha256(csv.encode()).hexdigest()
+        record.pop("record_sha256", None)
+        record["record_sha256"] = _record_sha(record)
         atomic_write(rec_path, json.dumps(record, indent=1, default=json_default) + "\n")
 
     def load(self, spec: RunSpec) -> dict[str, Any] | None:
@@ -168,8 +172,16 @@ class SweepStore:
             return None
         if hashlib.sha256(csv.encode()).hexdigest() != rec.get("passengers_sha256"):
             return None
+        if rec.pop("record_sha256", None) != _record_sha(rec):  # a value edited by hand: not our run
+            return None
         rec["passengers_csv"] = csv
         return rec
+
+
+def _record_sha(record: Mapping[str, Any]) -> str:
+    """The checksum of a record's own values (its row, summary and spec), as JSON with sorted keys."""
+    text = json.dumps(record, sort_keys=True, default=json_default)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def finished_records(specs: Sequence[RunSpec], store: SweepStore) -> dict[str, dict[str, Any]]:

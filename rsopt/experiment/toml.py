@@ -14,9 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from rsopt.core.errors import InputError
+from rsopt.core.instances import get_instance
 from rsopt.core.methods import Variant, variant
 from rsopt.core.params import format_value
-from rsopt.engines.base import RunOptions, load_engine
+from rsopt.engines.base import RunOptions, load_engine, stop_rule
 from rsopt.experiment.spec import MAX_RUNS, OPTION_FLAGS, Experiment, parse_floats, parse_seeds
 
 try:
@@ -70,6 +71,11 @@ def load_experiment(path: str | Path) -> Experiment:
         raise InputError(f"{where} [options] {exc}") from None
     except TypeError as exc:
         raise InputError(f"{where} [options]: {exc}") from None
+    for name in instances:  # an unknown name, or an end time within an instance's warm-up: one line now
+        try:
+            stop_rule(get_instance(name), options)
+        except InputError as exc:
+            raise InputError(f"{where} [options] {exc}" if exc.param else f"{where}: {exc}") from None
     methods = doc["methods"]
     if not isinstance(methods, list) or not methods or not all(isinstance(m, dict) for m in methods):
         raise InputError(f"{where}: 'methods' is not a list of [[methods]] tables")
