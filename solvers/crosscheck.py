@@ -148,6 +148,8 @@ def cmd_crosscheck(args: argparse.Namespace) -> int:
         raise InputError(f"--cases {args.cases} is not >= 1")
     if args.vehicles is not None and args.vehicles < 1:
         raise InputError(f"--vehicles {args.vehicles}: an impossible fleet (at least one vehicle is needed)")
+    if args.seed < 0:  # as `rsopt run --seed` refuses it, before any simulation
+        raise InputError(f"--seed {args.seed} is not an integer >= 0")
     if args.save_max_joint < 1:
         raise InputError(f"--save-max-joint {args.save_max_joint} is not >= 1")
     inst = instances.get(args.instance)

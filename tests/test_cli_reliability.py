@@ -185,6 +185,7 @@ def test_sigkill_mid_run_leaves_no_partial_file(tmp_path: Path) -> None:
     assert list(out.iterdir()) == []
 
 
+@pytest.mark.sumo
 def test_the_sumo_engine_repeats_byte_for_byte(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Two `rsopt run --engine sumo` runs with the same seed write the same passengers.csv."""
     pytest.importorskip("libsumo")

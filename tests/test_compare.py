@@ -210,6 +210,7 @@ def test_rerun_command_reproduces_a_row(tmp_path: Path) -> None:
     assert swept[alone.columns].equals(alone)
 
 
+@pytest.mark.cluster
 def test_workers_and_dask_give_the_same_rows(tmp_path: Path) -> None:
     """One worker, two workers and a Dask LocalCluster give the same run rows, wall columns aside."""
     distributed = pytest.importorskip("distributed")

@@ -216,6 +216,7 @@ def test_an_endless_run_timeout_in_toml_is_no_limit(tmp_path: Path) -> None:
     assert list(pd.read_csv(out / "runs.csv")["status"]) == ["ok"]
 
 
+@pytest.mark.cluster
 def test_a_bad_scheduler_leaves_the_disk_as_it_was(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Probe 10: an unusable --scheduler is refused before the folder is touched, even with --force."""
     pytest.importorskip("distributed")

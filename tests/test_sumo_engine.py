@@ -32,6 +32,7 @@ from rsopt.engines.sumo.session import close_sumo, start_sumo, sumo_command, sum
 from rsopt.experiment.runner import run
 
 libsumo = pytest.importorskip("libsumo")
+pytestmark = pytest.mark.sumo
 
 DATA = Path(__file__).resolve().parent / "data" / "sumo"
 GRID = grid_network(4, 4, 150.0, name="grid-4")
