@@ -55,22 +55,22 @@ def write_files(folder: Path, files: Mapping[str, str], *, remove: Sequence[str]
     done: list[tuple[str, Path]] = []
     try:
         for name, text in files.items():
-            fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
-            done.append((name, Path(tmp)))
+            fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
+            done.append((name, Path(tmp_name)))
             os.fchmod(fd, 0o666 & ~_umask())
             with os.fdopen(fd, "w", newline="") as fh:
                 fh.write(text)
     except OSError as exc:
-        for _, tmp in done:
-            tmp.unlink(missing_ok=True)
+        for _, path in done:
+            path.unlink(missing_ok=True)
         raise InputError(f"out {str(folder)!r}: cannot write {', '.join(files)} ({exc.strerror}); "
                          "nothing was written", param="out") from None
     except BaseException:
-        for _, tmp in done:
-            tmp.unlink(missing_ok=True)
+        for _, path in done:
+            path.unlink(missing_ok=True)
         raise
-    for name, tmp in done:
-        os.replace(tmp, folder / name)
+    for name, path in done:
+        os.replace(path, folder / name)
     for name in remove:
         (folder / name).unlink(missing_ok=True)
 

@@ -190,9 +190,11 @@ def build_specs(
     interval on no new evidence.
     """
     labels = [v.label for v in variants]
-    for what, items in (("method variant", labels), ("instance", list(instances)),
-                        ("seed", list(seeds)), ("omega", [f"{w:g}" for w in omegas])):
-        dup = sorted({str(x) for x in items if items.count(x) > 1})
+    named: tuple[tuple[str, list[str]], ...] = (
+        ("method variant", labels), ("instance", list(instances)), ("seed", [str(s) for s in seeds]),
+        ("omega", [f"{w:g}" for w in omegas]))
+    for what, items in named:
+        dup = sorted({x for x in items if items.count(x) > 1})
         if len(dup) == 1:
             raise InputError(f"{what} {dup[0]} is given twice")
         if dup:
