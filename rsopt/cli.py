@@ -33,7 +33,7 @@ from rsopt.core.methods import method_names
 from rsopt.core.model import Objective
 from rsopt.core.records import EndKind, EndReason
 from rsopt.engines.base import RunOptions
-from rsopt.experiment.spec import OPTION_FLAGS, Experiment
+from rsopt.experiment.spec import OPTION_FLAGS, Experiment, InstanceRef
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -246,11 +246,12 @@ def _settings_line(instance: Any, opts: Any, stop: Any, args: argparse.Namespace
 
 def _experiment_from_args(args: argparse.Namespace) -> Experiment:
     from rsopt.core.methods import parse_variants
-    from rsopt.experiment.spec import parse_floats, parse_seeds
+    from rsopt.experiment.spec import parse_floats, parse_seeds, user_instance
     from rsopt.experiment.sweep import check_baseline
     from rsopt.experiment.toml import load_experiment
 
-    given = [f"--{k.replace('_', '-')}" for k in ("instance", "methods", "seeds") if getattr(args, k)]
+    given = [f"--{k.replace('_', '-')}" for k in ("instance", "network", "trips", "methods", "seeds")
+             if getattr(args, k)]
     if args.config:
         if given:
             raise InputError(f"--config gives the experiment: drop {', '.join(given)} (or drop --config)")
@@ -265,25 +266,58 @@ def _experiment_from_args(args: argparse.Namespace) -> Experiment:
             if args.baseline:
                 check_baseline(args.baseline, [v.label for v in exp.variants])
         return exp
-    missing = [f for f in ("--instance", "--methods", "--seeds") if f not in given]
+    if args.network and args.instance:
+        raise InputError("give either --instance or --network, not both")
+    if args.trips and not args.network:
+        raise InputError("--trips needs --network (the map the trips are matched to)")
+    missing = [f for f in ("--instance", "--methods", "--seeds") if f not in given
+               and not (f == "--instance" and args.network)]
     if missing:
         raise InputError(f"give {', '.join(missing)} (or an experiment file with --config)")
     timeout = args.run_timeout if args.run_timeout is not None else 1800.0
     if not timeout > 0:
         raise InputError(f"--run-timeout {timeout:g} is not a positive number of seconds")
     opts = _run_options(args)
-    names = [x.strip() for x in args.instance.split(",")]
-    for n in names:
-        get_instance(n)  # an unknown name is one line now, not a failed row per run
+    names: list[str | InstanceRef] = []
+    if not args.network:
+        names = [x.strip() for x in args.instance.split(",")]
+        for n in args.instance.split(","):
+            get_instance(n.strip())  # an unknown name is one line now, not a failed row per run
     variants = parse_variants(args.methods)
     if args.baseline:  # asked for by name: it must be one of the variants (the default gh need not be)
         check_baseline(args.baseline, [v.label for v in variants])
+    seeds = tuple(parse_seeds(args.seeds))
+    omegas = tuple(parse_floats(args.omega, name="omega", lo=0.0, hi=1.0))
+    if args.network:  # read, matched and checked last (it takes a while), as `rsopt run --network` does
+        names = [user_instance(args.network, args.trips, options=opts)[0]]
     return Experiment(
-        instances=tuple(names), variants=tuple(variants),
-        seeds=tuple(parse_seeds(args.seeds)),
-        omegas=tuple(parse_floats(args.omega, name="omega", lo=0.0, hi=1.0)), options=opts,
+        instances=tuple(names), variants=tuple(variants), seeds=seeds, omegas=omegas, options=opts,
         baseline=(args.baseline if args.baseline is not None else "gh") or None, run_timeout=timeout,
     )
+
+
+def _user_instance_lines(exp: Experiment, args: argparse.Namespace) -> list[str]:
+    """What reading each user's network and trips kept and dropped (:func:`_demand_lines`), once checks pass.
+
+    The sweep's own checks are made first, so that an error is still the only line on stderr.
+    """
+    from rsopt.experiment.spec import resolve_instance
+    from rsopt.experiment.store import SweepStore
+    from rsopt.experiment.sweep import check_experiment
+
+    refs = [i for i in exp.instances if isinstance(i, InstanceRef) and i.user]
+    if not refs:
+        return []
+    check_experiment(exp, exp.specs())
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers {args.workers} is not >= 1")
+    SweepStore(Path(args.out)).check(resume=args.resume, force=args.force)
+    lines = []
+    for ref in refs:
+        opts = ref.options(exp.options)
+        found = _demand_lines(resolve_instance(ref, opts), opts)
+        lines += [f"{ref.name}: {x}" if not ref.name.startswith("custom:") else x for x in found]
+    return lines
 
 
 def _command_line(args: argparse.Namespace) -> str:
@@ -313,6 +347,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     exp = _experiment_from_args(args)
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the comparison")
+    for line in _user_instance_lines(exp, args):
+        print(f"rsopt: {line}", file=sys.stderr)
     runs, code = _sweep(exp, args, scheduler=args.scheduler)
     if len(runs):
         print(console_table(runs, exp.baseline))
@@ -436,10 +472,13 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run every combination of instance, method variant, seed and omega; write "
                        "runs.csv, passengers.csv, report.md and figures/ (docs/compare.md).")
     p.add_argument("--instance", help="shipped instance names, comma-separated")
+    p.add_argument("--network", help="your own SUMO (.net.xml[.gz]) or OpenStreetMap (.osm[.xml][.gz]) file, "
+                   "instead of --instance")
+    p.add_argument("--trips", help="your own TLC-style trip CSV, matched to --network")
     p.add_argument("--methods", help="method variants, comma-separated: METHOD[:name=value[+name=value]]")
     p.add_argument("--seeds", help="seeds: a list 1,2,3 or a range 1-10 (or both: 1-5,9)")
     p.add_argument("--omega", default="0.5", help="omega values, comma-separated (default 0.5)")
-    p.add_argument("--config", help="a TOML experiment file instead of --instance/--methods/--seeds")
+    p.add_argument("--config", help="a TOML experiment file instead of --instance/--network/--methods/--seeds")
     p.add_argument("--baseline", help="the variant every method is compared with, seed by seed (default gh; "
                    "'' for none)")
     p.add_argument("--out", required=True, help="folder of the comparison")

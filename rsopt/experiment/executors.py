@@ -19,7 +19,6 @@ from multiprocessing.context import BaseContext
 from typing import Any
 
 from rsopt.core.errors import InputError, RunStopped
-from rsopt.core.instances import get_instance
 from rsopt.core.metrics import passenger_table, summarize
 from rsopt.core.model import Objective
 from rsopt.core.records import EndKind, EndReason
@@ -95,7 +94,7 @@ def execute(spec: RunSpec, run_timeout: float | None = None, report: Callable[[f
     passengers, reason, stop, error = None, None, None, None
     try:
         with run_alarm(run_timeout) if alarm else nullcontext():
-            inst = get_instance(spec.instance)
+            inst = spec.load_instance()  # a user's files: rebuilt here once per process, checked by content
             opts, objective = spec.options, Objective(omega=spec.omega)
             stop = stop_rule(inst, opts)
             result = run_policy(inst, spec.variant.make(), load_engine(opts.engine), seed=spec.seed,

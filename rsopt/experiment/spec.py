@@ -2,7 +2,9 @@
 
 A run is an instance, a method variant, a seed, ω and the run options; everything that decides its
 passenger outcomes is in its :meth:`RunSpec.identity`, whose hash is the run's key (the name of its
-record on disk). :class:`Experiment` is the grid a sweep expands into specs.
+record on disk). :class:`Experiment` is the grid a sweep expands into specs. An instance is a shipped
+one by name or a user's own network and trips (:class:`InstanceRef`, named by the files' content);
+:func:`resolve_instance` builds either, in the sweep's process and in a worker alike.
 """
 
 from __future__ import annotations
@@ -11,11 +13,14 @@ import hashlib
 import json
 import math
 import re
+import shlex
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any
 
 from rsopt.core.errors import InputError
+from rsopt.core.instances import InstanceLike, custom_instance, get_instance
 from rsopt.core.methods import Variant
 from rsopt.engines.base import RunOptions
 
@@ -26,19 +31,147 @@ OPTION_FLAGS = {
 }
 
 
+#: The run options an ``[[instances]]`` table of an experiment file may set for its instance.
+INSTANCE_OPTIONS = ("vehicles", "capacity", "rate_per_min", "end_time_s", "deliveries", "warmup_s")
+
+
+@dataclass(frozen=True)
+class InstanceRef:
+    """An instance of a sweep: a shipped one by name, or a user's own network and trips by their content.
+
+    Attributes
+    ----------
+    name
+        The shipped instance's name, or the label of the user's files (``custom:<stem>`` or the name
+        an experiment file gives) in tables and setting names.
+    network, trips
+        Absolute paths of the user's network and trip files (``None`` for a shipped instance).
+    digest
+        The sha256 of the network file, then of the trip file: what identifies the instance, so that a
+        changed file is another instance (another run key) and a worker never runs on the wrong file.
+    settings
+        Run options of this instance alone (an ``[[instances]]`` table's :data:`INSTANCE_OPTIONS`),
+        as ``(name, value)`` pairs; they join the sweep's options in :func:`build_specs`.
+    """
+
+    name: str
+    network: str | None = None
+    trips: str | None = None
+    digest: tuple[str, ...] = ()
+    settings: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def user(self) -> bool:
+        """Whether this is a user's own network (and trips) rather than a shipped instance."""
+        return self.network is not None
+
+    def options(self, options: RunOptions) -> RunOptions:
+        """The sweep's ``options`` with this instance's own settings."""
+        return replace(options, **dict(self.settings)) if self.settings else options
+
+    def to_json(self) -> dict[str, Any]:
+        return {"name": self.name, "network": self.network, "trips": self.trips, "sha256": list(self.digest),
+                "settings": dict(self.settings)}
+
+
+def file_digests(network: str, trips: str | None) -> tuple[str, ...]:
+    """The sha256 of ``network`` and, when given, of ``trips`` (hex), read in blocks."""
+    out = []
+    for path in (network, trips):
+        if path is None:
+            continue
+        h = hashlib.sha256()
+        try:
+            with open(path, "rb") as f:
+                while block := f.read(1 << 20):
+                    h.update(block)
+        except OSError as exc:
+            raise InputError(f"{path!r}: cannot read it ({exc.strerror})") from None
+        out.append(h.hexdigest())
+    return tuple(out)
+
+
+def _build_settings(options: RunOptions) -> tuple[int, int, float | None]:
+    """The fleet and rate a user's instance is built with, as ``rsopt run --network`` builds it."""
+    return options.vehicles or 8, options.capacity or 4, options.rate_per_min
+
+
+#: User instances built in this process, by files, content and build settings (as get_instance caches by name).
+_BUILT: dict[tuple[Any, ...], InstanceLike] = {}
+
+
+def _build_user(network: str, trips: str | None, options: RunOptions) -> InstanceLike:
+    vehicles, capacity, rate = _build_settings(options)
+    return custom_instance(network, trips, vehicles=vehicles, capacity=capacity, rate_per_min=rate)
+
+
+def user_instance(network: str | Path, trips: str | Path | None = None, *, options: RunOptions,
+                  name: str | None = None, settings: Sequence[tuple[str, Any]] = ()) -> tuple[InstanceRef,
+                                                                                            InstanceLike]:
+    """The reference of a user's network and trips, and the instance built from them.
+
+    ``options`` are the run options the instance is run with (its own ``settings`` included): the
+    fleet and rate it is built with come from them. Every problem of the files (missing, malformed,
+    trips outside the map) raises here, as ``rsopt run --network`` does, before anything is written.
+    """
+    net = str(Path(network).absolute())
+    trip = str(Path(trips).absolute()) if trips is not None else None
+    inst = _build_user(str(network), str(trips) if trips is not None else None, options)
+    ref = InstanceRef(name or inst.name, net, trip, file_digests(net, trip), tuple(settings))
+    _BUILT[(net, trip, ref.digest, *_build_settings(options))] = inst
+    return ref, inst
+
+
+def resolve_instance(instance: str | InstanceRef, options: RunOptions) -> InstanceLike:
+    """The instance a run uses: a shipped one by name, or a user's built from its files (once per process).
+
+    A user's file whose content is no longer the one the sweep was planned with is refused
+    (:class:`InputError`): its runs would not be the runs their keys name.
+    """
+    if isinstance(instance, str) or not instance.user:
+        return get_instance(instance if isinstance(instance, str) else instance.name)
+    assert instance.network is not None
+    key = (instance.network, instance.trips, instance.digest, *_build_settings(options))
+    if key not in _BUILT:
+        found = file_digests(instance.network, instance.trips)
+        if found != instance.digest:
+            raise InputError(f"instance {instance.name}: its files changed since the sweep was planned "
+                             "(run the sweep again to use the new files)")
+        _BUILT[key] = _build_user(instance.network, instance.trips, options)
+    return _BUILT[key]
+
+
 @dataclass(frozen=True)
 class RunSpec:
-    """One run of a sweep: everything that decides its passenger outcomes."""
+    """One run of a sweep: everything that decides its passenger outcomes.
+
+    ``instance`` is the instance's name (a user's files: their label); ``files`` the user's network
+    and trips it stands for (:class:`InstanceRef`), ``None`` for a shipped instance.
+    """
 
     instance: str
     variant: Variant
     seed: int
     omega: float
     options: RunOptions = field(default_factory=RunOptions)
+    files: InstanceRef | None = None
+
+    def __post_init__(self) -> None:
+        if self.files is not None and (not self.files.user or self.files.name != self.instance):
+            raise ValueError(f"RunSpec: files {self.files.name!r} are not those of instance {self.instance!r}")
 
     @property
     def engine(self) -> str:
         return self.options.engine
+
+    @property
+    def ref(self) -> str | InstanceRef:
+        """What :func:`resolve_instance` builds this run's instance from."""
+        return self.files if self.files is not None else self.instance
+
+    def load_instance(self) -> InstanceLike:
+        """This run's instance, built once per process."""
+        return resolve_instance(self.ref, self.options)
 
     def identity(self) -> dict[str, Any]:
         """What the run's outcome depends on (the variant's label does not count)."""
@@ -49,11 +182,14 @@ class RunSpec:
         # The method's full resolved parameters, not only the overrides: a run of `rhc` made before
         # its preset changed is not a run of today's `rhc`.
         params = sorted((k, v) for k, v in self.variant.parameters.items())
-        return {
+        out = {
             "instance": self.instance, "method": self.variant.method,
             "overrides": [[k, v] for k, v in self.variant.overrides], "parameters": [[k, v] for k, v in params],
             "seed": self.seed, "omega": self.omega, "options": opts,
         }
+        if self.files is not None:  # a user's files by their content (not their path); the fleet, rate and
+            out["files_sha256"] = list(self.files.digest)  # stop rule they are built with are in the options
+        return out
 
     @property
     def key(self) -> str:
@@ -68,7 +204,13 @@ class RunSpec:
 
     def rerun_command(self, out: str = "DIR") -> str:
         """The ``rsopt run`` command that repeats this run alone."""
-        words = ["rsopt", "run", "--instance", self.instance, "--method", self.variant.canonical,
+        if self.files is not None:
+            where = ["--network", shlex.quote(str(self.files.network))]
+            if self.files.trips is not None:
+                where += ["--trips", shlex.quote(self.files.trips)]
+        else:
+            where = ["--instance", self.instance]
+        words = ["rsopt", "run", *where, "--method", self.variant.canonical,
                  "--seed", str(self.seed), "--omega", f"{self.omega:g}"]
         if self.engine != "builtin":
             words += ["--engine", self.engine]
@@ -81,8 +223,11 @@ class RunSpec:
         return " ".join(words + ["--out", out])
 
     def to_json(self) -> dict[str, Any]:
-        return {**self.identity(), "label": self.variant.label, "key": self.key, "setting": self.setting,
-                "rerun": self.rerun_command()}
+        out = {**self.identity(), "label": self.variant.label, "key": self.key, "setting": self.setting,
+               "rerun": self.rerun_command()}
+        if self.files is not None:
+            out["files"] = self.files.to_json()
+        return out
 
 
 def given_options(options: RunOptions) -> list[tuple[str, float]]:
@@ -181,17 +326,20 @@ def parse_floats(text: str | Sequence[float] | float, *, name: str, lo: float, h
 
 
 def build_specs(
-    instances: Sequence[str], variants: Sequence[Variant], seeds: Sequence[int], omegas: Sequence[float],
-    options: RunOptions,
+    instances: Sequence[str | InstanceRef], variants: Sequence[Variant], seeds: Sequence[int],
+    omegas: Sequence[float], options: RunOptions,
 ) -> list[RunSpec]:
     """Every combination, in a fixed order (instance, ω, variant, seed); a setting given twice is refused.
 
     A repeated instance, variant, seed or ω would enter the paired comparison twice and narrow its
-    interval on no new evidence.
+    interval on no new evidence. A user's instance (:class:`InstanceRef`) runs with ``options`` and
+    its own settings.
     """
     labels = [v.label for v in variants]
-    for what, items in (("method variant", labels), ("instance", list(instances)),
-                        ("seed", list(seeds)), ("omega", [f"{w:g}" for w in omegas])):
+    names = [i.name if isinstance(i, InstanceRef) else i for i in instances]
+    checks: list[tuple[str, list[Any]]] = [("method variant", labels), ("instance", names),
+                                           ("seed", list(seeds)), ("omega", [f"{w:g}" for w in omegas])]
+    for what, items in checks:
         dup = sorted({str(x) for x in items if items.count(x) > 1})
         if len(dup) == 1:
             raise InputError(f"{what} {dup[0]} is given twice")
@@ -200,7 +348,12 @@ def build_specs(
     n = len(instances) * len(omegas) * len(variants) * len(seeds)
     if n > MAX_RUNS:
         raise InputError(f"the sweep has {n:,} runs, more than {MAX_RUNS:,}: split it into smaller sweeps")
-    return [RunSpec(i, v, s, w, options) for i in instances for w in omegas for v in variants for s in seeds]
+    out = []
+    for i in instances:
+        ref = i if isinstance(i, InstanceRef) else InstanceRef(i)
+        opts, files = ref.options(options), ref if ref.user else None
+        out += [RunSpec(ref.name, v, s, w, opts, files) for w in omegas for v in variants for s in seeds]
+    return out
 
 
 #: The most runs one sweep may hold: far beyond any study here (the reproduce grid has 78), and small
@@ -212,7 +365,7 @@ MAX_RUNS = 20_000
 class Experiment:
     """What a sweep runs: instances, variants, seeds, ω values, run options, the reference method."""
 
-    instances: tuple[str, ...]
+    instances: tuple[str | InstanceRef, ...]
     variants: tuple[Variant, ...]
     seeds: tuple[int, ...]
     omegas: tuple[float, ...]
@@ -230,6 +383,8 @@ class Experiment:
         return build_specs(self.instances, self.variants, self.seeds, self.omegas, self.options)
 
     def settings(self) -> dict[str, Any]:
-        return {"instances": list(self.instances), "variants": [v.label for v in self.variants],
+        instances = [i.to_json() if isinstance(i, InstanceRef) and i.user else str(getattr(i, "name", i))
+                     for i in self.instances]
+        return {"instances": instances, "variants": [v.label for v in self.variants],
                 "seeds": list(self.seeds), "omegas": list(self.omegas), "baseline": self.baseline,
                 "options": asdict(self.options), "run_timeout_s": self.run_timeout, "title": self.title}

@@ -18,7 +18,6 @@ from typing import Any
 
 import pandas as pd
 
-from rsopt.core.instances import get_instance
 from rsopt.core.records import EndReason, StopRule
 from rsopt.engines.contract import short_note
 from rsopt.experiment.files import FolderLock, atomic_write, check_out, json_default, prepare_out
@@ -94,7 +93,7 @@ def _row(spec: RunSpec, s: dict[str, Any] | None, status: str | None, wall: floa
 def _rate(spec: RunSpec) -> float:
     if spec.options.rate_per_min is not None:
         return float(spec.options.rate_per_min)
-    return float(get_instance(spec.instance).rate_per_min)
+    return float(spec.load_instance().rate_per_min)
 
 
 def _status(s: dict[str, Any], reason: EndReason, stop: StopRule) -> str:

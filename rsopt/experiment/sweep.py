@@ -26,7 +26,6 @@ from typing import Any
 import pandas as pd
 
 from rsopt.core.errors import InputError
-from rsopt.core.instances import get_instance
 from rsopt.core.records import EndKind
 from rsopt.engines.base import load_engine, stop_rule
 from rsopt.experiment.executors import connect_dask, execute, run_dask, run_pool
@@ -160,8 +159,8 @@ def check_experiment(experiment: Experiment, specs: Sequence[RunSpec]) -> None:
         raise InputError("the sweep has no runs (no instance, variant, seed or omega)")
     for opts in dict.fromkeys(s.options for s in specs):
         load_engine(opts.engine).check(opts)
-    for name, opts in dict.fromkeys((s.instance, s.options) for s in specs):
-        stop_rule(get_instance(name), opts)
+    for s in {(s.ref, s.options): s for s in specs}.values():
+        stop_rule(s.load_instance(), s.options)
     negative = sorted({s.seed for s in specs if s.seed < 0})
     if negative:
         raise InputError(f"seeds: seed {negative[0]} is not an integer >= 0", param="seeds")
