@@ -2,6 +2,8 @@
 
 Every mistake is one line that begins with the file's name and names the key
 (``e.toml [options] vehicles 0: an impossible fleet ...``); the CLI says which option gave the file.
+``instances`` is a list of shipped names, or ``[[instances]]`` tables of a user's own network and trips
+(paths relative to the file's folder), each with its own fleet, rate and stop rule.
 """
 
 from __future__ import annotations
@@ -18,7 +20,16 @@ from rsopt.core.instances import get_instance
 from rsopt.core.methods import Variant, variant
 from rsopt.core.params import format_value
 from rsopt.engines.base import RunOptions, load_engine, stop_rule
-from rsopt.experiment.spec import MAX_RUNS, OPTION_FLAGS, Experiment, parse_floats, parse_seeds
+from rsopt.experiment.spec import (
+    INSTANCE_OPTIONS,
+    MAX_RUNS,
+    OPTION_FLAGS,
+    Experiment,
+    InstanceRef,
+    parse_floats,
+    parse_seeds,
+    user_instance,
+)
 
 try:
     import tomllib
@@ -27,6 +38,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 _TOP_KEYS = {"title", "instances", "seeds", "omega", "baseline", "engine", "run_timeout", "options", "methods"}
 _METHOD_KEYS = {"method", "label", "params", "grid"}
+_INSTANCE_KEYS = {"network", "trips", "name", *INSTANCE_OPTIONS}
 
 
 def load_experiment(path: str | Path) -> Experiment:
@@ -49,7 +61,11 @@ def load_experiment(path: str | Path) -> Experiment:
     instances = doc["instances"]
     if isinstance(instances, str):
         instances = [x.strip() for x in instances.split(",")]
-    if not isinstance(instances, list) or not all(isinstance(x, str) and x for x in instances):
+    tables = isinstance(instances, list) and bool(instances) and all(isinstance(x, dict) for x in instances)
+    if isinstance(instances, list) and not tables and any(isinstance(x, dict) for x in instances):
+        raise InputError(f"{where}: 'instances' mixes names and [[instances]] tables: give one form (a "
+                         "list of shipped names, or [[instances]] tables of your own files)")
+    if not tables and (not isinstance(instances, list) or not all(isinstance(x, str) and x for x in instances)):
         raise InputError(f"{where}: 'instances' is not a list of instance names")
     if not instances:
         raise InputError(f"{where}: 'instances' is empty: name at least one instance")
@@ -71,7 +87,7 @@ def load_experiment(path: str | Path) -> Experiment:
         raise InputError(f"{where} [options] {exc}") from None
     except TypeError as exc:
         raise InputError(f"{where} [options]: {exc}") from None
-    for name in instances:  # an unknown name, or an end time within an instance's warm-up: one line now
+    for name in [] if tables else instances:  # an unknown name, or an end time within its warm-up: one line now
         try:
             stop_rule(get_instance(name), options)
         except InputError as exc:
@@ -102,10 +118,54 @@ def load_experiment(path: str | Path) -> Experiment:
         omegas = parse_floats(doc.get("omega", 0.5), name="omega", lo=0.0, hi=1.0)
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
+    if tables:  # last: reading and matching the files takes a while, and every cheap mistake is told first
+        refs: list[InstanceRef] = []
+        for k, t in enumerate(instances, 1):
+            ref = _instance_table(t, f"{where} [[instances]] #{k}", p.parent, opts, options)
+            if ref.name in [r.name for r in refs]:
+                raise InputError(f"{where} [[instances]] #{k}: instance {ref.name} is given twice (give each "
+                                 "table its own 'name')")
+            refs.append(ref)
+        instances = refs
     return Experiment(
         instances=tuple(instances), variants=tuple(variants), seeds=tuple(seeds), omegas=tuple(omegas),
         options=options, baseline=baseline or None, run_timeout=float(timeout), title=str(doc.get("title", "")),
     )
+
+
+def _instance_table(t: Mapping[str, Any], where: str, folder: Path, given: Mapping[str, Any],
+                    options: RunOptions) -> InstanceRef:
+    """An ``[[instances]]`` table: a user's network and trips, read, matched and checked now."""
+    _no_unknown(t, _INSTANCE_KEYS, where)
+    paths: dict[str, Path | None] = {}
+    for key in ("network", "trips"):
+        value = t.get(key)
+        if key == "network" and value is None:
+            raise InputError(f"{where}: 'network' is missing (the path of your network file)")
+        if value is not None and (not isinstance(value, str) or not value.strip()):
+            raise InputError(f"{where}: '{key}' is not a path")
+        paths[key] = None if value is None else folder / value  # relative paths: from the file's folder
+    name = t.get("name")
+    if name is not None and (not isinstance(name, str) or not name.strip()):
+        raise InputError(f"{where}: 'name' is not a label")
+    settings = {k: t[k] for k in INSTANCE_OPTIONS if k in t}
+    both = sorted(set(settings) & set(given))
+    if both:
+        raise InputError(f"{where}: {both[0]!r} is given both here and in [options]: give it in one place")
+    try:
+        opts = RunOptions(**{**given, **settings}, engine=options.engine)
+    except InputError as exc:
+        raise InputError(f"{where} {exc}") from None
+    except TypeError as exc:
+        raise InputError(f"{where}: {exc}") from None
+    network = paths["network"]
+    assert network is not None
+    try:
+        ref, inst = user_instance(network, paths["trips"], options=opts, name=name, settings=sorted(settings.items()))
+        stop_rule(inst, opts)
+    except InputError as exc:
+        raise InputError(f"{where} {exc}" if exc.param else f"{where}: {exc}") from None
+    return ref
 
 
 def _grid_size(m: Any) -> int:
