@@ -15,6 +15,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 from test_cli_catalogue import MIDTOWN, _argv, _check_one_line, make_inputs
+from test_compare import outcome
 from test_probe import snapshot
 
 from rsopt.cli import main
@@ -22,7 +23,8 @@ from rsopt.core.methods import variant
 from rsopt.engines.base import RunOptions
 from rsopt.experiment import spec as spec_module
 from rsopt.experiment.executors import execute
-from rsopt.experiment.spec import RunSpec, user_instance
+from rsopt.experiment.spec import Experiment, RunSpec, user_instance
+from rsopt.experiment.sweep import sweep
 
 DATA = Path(__file__).resolve().parents[1] / "instances" / "data"
 TLC_HEAD = DATA / "yellow_tripdata_2016-01_head1999.csv.gz"
@@ -91,6 +93,24 @@ def test_compare_on_own_files_matches_rsopt_run(workers: int, tmp_path: Path,
     assert compare_lines == run_lines[:2] and len(compare_lines) == 2
     assert compare_lines[1].startswith("rsopt: trips trips.csv: kept ") or compare_lines[1].startswith(
         f"rsopt: trips {trips}: kept ")
+
+
+@pytest.mark.slow
+@pytest.mark.cluster
+def test_dask_workers_build_the_user_instance_from_its_files(tmp_path: Path) -> None:
+    """On a Dask LocalCluster the workers rebuild the user's instance and give the rows of `--workers 1`."""
+    distributed = pytest.importorskip("distributed")
+    trips = write_trips(tmp_path / "trips.csv")
+    opts = RunOptions(rate_per_min=4.0, end_time_s=600.0, warmup_s=0.0)
+    ref, _ = user_instance(MIDTOWN, trips, options=opts)
+    exp = Experiment(instances=(ref,), variants=(variant("gh", {}), variant("nearest", {})), seeds=(1, 2),
+                     omegas=(0.5,), options=opts)
+    one, _ = sweep(exp, tmp_path / "w1", workers=1, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as lc:
+        dask, _ = sweep(exp, tmp_path / "dask", scheduler=lc.scheduler_address, progress=False)
+    assert set(one["status"]) == {"ok"} and len(one) == 4
+    pd.testing.assert_frame_equal(outcome(one), outcome(dask))
+    assert (tmp_path / "dask" / "passengers.csv").read_bytes() == (tmp_path / "w1" / "passengers.csv").read_bytes()
 
 
 def test_network_without_trips_compares_like_rsopt_run(tmp_path: Path) -> None:
