@@ -227,6 +227,7 @@ def city_inputs(tmp: Path) -> dict[str, str]:
     own = {
         "toml_mixed": _toml(f'instances = ["grid-11", {{ {net} }}]'),
         "toml_table_key": _toml(f'[[instances]]\n{net}\nnetwrok = "x"'),
+        "toml_table_rate": _toml(f'[[instances]]\n{net}\nrate = 4'),
         "toml_no_network": _toml('[[instances]]\ntrips = "trips.csv"'),
         "toml_both": _toml(f'[options]\nvehicles = 3\n[[instances]]\n{net}\nvehicles = 4'),
         "toml_missing_net": _toml('[[instances]]\nnetwork = "nope.net.xml"'),
@@ -262,6 +263,8 @@ CITY_ERRORS: list[tuple[str, list[str], str]] = [
     ("network-workers-0", [*CITY_NET, "--workers", "0"], "--workers 0 is not >= 1"),
     ("toml-mixed-forms", [*CITY[:3], "--config", "{toml_mixed}"], "mixes names and [[instances]] tables"),
     ("toml-table-unknown-key", [*CITY[:3], "--config", "{toml_table_key}"], "did you mean 'network'?"),
+    ("toml-table-short-key", [*CITY[:3], "--config", "{toml_table_rate}"],
+     "unknown key 'rate' (did you mean 'rate_per_min'?)"),
     ("toml-table-no-network", [*CITY[:3], "--config", "{toml_no_network}"], "[[instances]] #1: 'network' is missing"),
     ("toml-table-and-options", [*CITY[:3], "--config", "{toml_both}"],
      "'vehicles' is given both here and in [options]"),

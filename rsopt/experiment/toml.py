@@ -179,7 +179,9 @@ def _grid_size(m: Any) -> int:
 def _no_unknown(table: Mapping[str, Any], known: set[str], where: str) -> None:
     for key in table:
         if key not in known:
-            near = difflib.get_close_matches(key, sorted(known), n=1)
+            # A key that begins a known one is its short form (`rate` for `rate_per_min`).
+            near = difflib.get_close_matches(key, sorted(known), n=1) or [k for k in sorted(known)
+                                                                         if k.startswith(f"{key}_")][:1]
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             raise InputError(f"{where}: unknown key {key!r}{hint}")
 
