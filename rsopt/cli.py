@@ -38,6 +38,8 @@ from rsopt.experiment.spec import OPTION_FLAGS, Experiment
 if TYPE_CHECKING:
     import pandas as pd
 
+    from rsopt.experiment.sweep import Preface
+
 
 def _load_instance(args: argparse.Namespace) -> Any:
     if args.network and args.instance:
@@ -292,7 +294,7 @@ def _command_line(args: argparse.Namespace) -> str:
 
 
 def _sweep(exp: Experiment, args: argparse.Namespace, *, scheduler: str | None = None,
-           preface: Callable[[pd.DataFrame], str] | None = None) -> tuple[pd.DataFrame, int]:
+           preface: Preface | None = None) -> tuple[pd.DataFrame, int]:
     """Run the sweep of ``rsopt compare`` or ``reproduce``: its run table and the exit code (0, 130, 143)."""
     from rsopt.experiment.sweep import run_experiment, write_results
 
@@ -324,7 +326,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from rsopt.experiment.reproduce import paper_report, plan
+    from rsopt.experiment.reproduce import PaperPreface, plan
     from rsopt.experiment.spec import parse_seeds
     from rsopt.experiment.sweep import console_table
 
@@ -332,11 +334,26 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     exp = plan(args.quick, seeds)
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the reproduction")
-    runs, code = _sweep(exp, args, preface=lambda r: paper_report(r, args.quick))
+    runs, code = _sweep(exp, args, preface=PaperPreface(args.quick))
     if len(runs):
         print(console_table(runs, exp.baseline))
     print(f"wrote {Path(args.out) / 'report.md'} (the paper's tables beside ours, each claim checked), runs.csv")
     return code
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from rsopt.experiment.sweep import console_table, report_folder
+
+    folder = Path(args.dir)
+    try:
+        done = report_folder(folder)
+    except InputError as exc:  # the folder is DIR here, not --out
+        if exc.param != "out":
+            raise
+        raise InputError(str(exc).removeprefix("out ")) from None
+    print(console_table(done.runs, done.baseline, done.metric))
+    print(f"wrote {folder / 'report.md'} and its figures again from {folder / 'runs'}")
+    return 0
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -464,6 +481,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="start again in an --out that holds one")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("report", help="write the report of a comparison again from its run records",
+                       description="Write report.md and figures/ of a comparison folder (rsopt compare or "
+                       "reproduce) again from its records alone (sweep.json, runs/*.json and their passengers), "
+                       "without running anything: byte for byte the report the sweep wrote, with the statistics "
+                       "of this version of rsopt.")
+    p.add_argument("dir", metavar="DIR", help="the folder of the comparison (its --out)")
+    p.set_defaults(func=cmd_report)
 
     register_check_method(sub)
     for ep in sorted(entry_points(group="rsopt.commands"), key=lambda e: e.name):

@@ -73,9 +73,10 @@ def _fake_runs(rhc_ws: float, gh_ws: float, occ_up: bool) -> pd.DataFrame:
 def test_claims_verdicts() -> None:
     """RHC at half of GH holds the 1.8-2.5x claim; RHC at 0.9 of GH does not; monotone sweeps hold."""
     text = "\n".join(claims(_fake_runs(0.1, 0.2, True), settings(False)))
-    assert "`rhc` / `gh` | 0.500" in text and "does not hold" not in text.split("**Occupancy")[0]
+    versus = text.split("**RHC's")[1].split("**Occupancy")[0]
+    assert "`rhc` / `gh` | 0.500" in versus and "does not hold" not in versus and "inconclusive" not in versus
     text = "\n".join(claims(_fake_runs(0.18, 0.2, False), settings(False)))
-    assert "0.900" in text and "does not hold" in text.split("**Occupancy")[0]
+    assert "0.900" in text and "does not hold" in text.split("**RHC's")[1].split("**Occupancy")[0]
     occ = text.split("**Occupancy")[1].split("**Y rises")[0]
     assert "does not hold" in occ
     fleets = text.split("**More vehicles")[1]

@@ -1,10 +1,11 @@
-"""The statistics and the report of a sweep: per-method tables, paired ratios with intervals, figures.
+"""The report of a sweep: per-method tables, paired comparisons with their statistics, figures.
 
 Seeds are paired: the same seed gives every method the same requests and the same fleet, so a
-method is compared with the reference by the ratio of their weighted sums *on the same seed*, and
-those per-seed ratios are summarized by their mean with a Student-t 95% interval (and their
-geometric mean, which is symmetric in which method is the reference). Only seeds on which both runs
-finished (``status == "ok"``) enter a ratio.
+method is compared with the reference by the ratio of their weighted sums *on the same seed*. Those
+per-seed ratios are summarized on the log scale (geometric mean, Student-t intervals of the log
+ratios at 95% and adjusted for the number of comparisons of the report, Holm-adjusted p-values;
+:mod:`rsopt.experiment.stats`). Only seeds on which both runs finished (``status == "ok"``) enter a
+ratio.
 """
 
 from __future__ import annotations
@@ -17,9 +18,21 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy import stats
+from scipy.stats import t as student_t
 
 from rsopt.experiment.files import atomic_path
+from rsopt.experiment.stats import (
+    ALPHA,
+    DEFAULT_METRIC,
+    FAILS,
+    HOLDS,
+    Comparison,
+    claim_verdict,
+    metric_name,
+    paired_values,
+    seeds_needed,
+    summarize,
+)
 
 
 def t_interval(x: Sequence[float] | np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
@@ -31,11 +44,11 @@ def t_interval(x: Sequence[float] | np.ndarray, level: float = 0.95) -> tuple[fl
     m = float(a.mean())
     if len(a) < 2:
         return m, math.nan, math.nan
-    half = float(stats.t.ppf(0.5 + level / 2, len(a) - 1) * a.std(ddof=1) / math.sqrt(len(a)))
+    half = float(student_t.ppf(0.5 + level / 2, len(a) - 1) * a.std(ddof=1) / math.sqrt(len(a)))
     return m, m - half, m + half
 
 
-def paired_ratios(runs: pd.DataFrame, baseline: str, metric: str = "weighted_sum") -> pd.DataFrame:
+def paired_ratios(runs: pd.DataFrame, baseline: str, metric: str = DEFAULT_METRIC) -> pd.DataFrame:
     """Per setting, variant and seed: ``metric`` of the variant over the baseline's on the same seed."""
     ok = runs[(runs["status"] == "ok") & runs[metric].notna()]
     base = ok[ok["variant"] == baseline][["setting", "seed", metric]].rename(columns={metric: "base"})
@@ -46,7 +59,11 @@ def paired_ratios(runs: pd.DataFrame, baseline: str, metric: str = "weighted_sum
 
 
 def ratio_summary(ratios: pd.DataFrame) -> pd.DataFrame:
-    """Per setting and variant: seeds paired, mean ratio with its 95% interval, geometric mean, wins."""
+    """Per setting and variant: seeds paired, mean ratio with its linear 95% interval, geometric mean, wins.
+
+    The linear summary of earlier reports (``benchmarks/ablation/summarize.py`` reads it); reports use
+    :func:`report_stats`, whose intervals are on the log scale and adjusted for multiplicity.
+    """
     rows = []
     for (setting, var), g in ratios.groupby(["setting", "variant"], sort=False):
         r = g["ratio"].to_numpy(dtype=float)
@@ -57,6 +74,21 @@ def ratio_summary(ratios: pd.DataFrame) -> pd.DataFrame:
                      "ci_high": hi, "ratio_geomean": gm, "better_on": int((r < 1).sum())})
     return pd.DataFrame(rows, columns=["setting", "variant", "pairs", "ratio_mean", "ci_low", "ci_high",
                                        "ratio_geomean", "better_on"])
+
+
+def setting_comparisons(runs: pd.DataFrame, baseline: str | None, metric: str = DEFAULT_METRIC) -> list[Comparison]:
+    """Every variant against ``baseline`` in its own setting, where at least one seed pairs them."""
+    if not baseline:
+        return []
+    pairs = paired_ratios(runs, baseline, metric)
+    keys = dict.fromkeys(zip(pairs["setting"], pairs["variant"], strict=True))
+    return [Comparison(str(s), str(v), str(s), baseline, metric) for s, v in keys]
+
+
+def report_stats(runs: pd.DataFrame, baseline: str | None, extra: Sequence[Comparison] = (),
+                 metric: str = DEFAULT_METRIC) -> pd.DataFrame:
+    """The statistics of every comparison of a report: the per-setting ones and ``extra`` (claims), as one family."""
+    return summarize(runs, [*setting_comparisons(runs, baseline, metric), *extra])
 
 
 def method_table(runs: pd.DataFrame) -> pd.DataFrame:
@@ -100,11 +132,55 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.]+", "-", text).strip("-")[:80]
 
 
-def setting_sections(runs: pd.DataFrame, baseline: str | None, fig_dir: str | None = "figures") -> dict[str, str]:
-    """The markdown of every setting's comparison (method table, paired ratios, decision times)."""
+def _p(x: float) -> str:
+    if not math.isfinite(x):
+        return "–"
+    return "< 0.001" if x < 0.001 else f"{x:.3f}"
+
+
+def _interval(lo: float, hi: float) -> str:
+    return f"[{_f(lo)}, {_f(hi)}]" if math.isfinite(lo) and math.isfinite(hi) else "–"
+
+
+def _seeds(n: int | None) -> str:
+    return "–" if n is None else str(n)
+
+
+def versus_verdict(row: Any) -> str:
+    """``better``, ``worse`` or ``inconclusive``: the adjusted interval of a row of :func:`report_stats` against 1."""
+    v = claim_verdict(float(row["adj_low"]), float(row["adj_high"]), 1.0, "below")
+    return {HOLDS: "better", FAILS: "worse"}.get(v, "inconclusive")
+
+
+def stats_paragraph(stats: pd.DataFrame, alpha: float = ALPHA) -> str:
+    """How the report's paired statistics are computed, with its number of comparisons ``m``."""
+    m = int(stats["m"].iloc[0]) if len(stats) else 0
+    level = 100 * (1 - alpha / max(m, 1))
+    return (f"Statistics (docs/compare.md): each comparison pairs two methods seed by seed; the comparisons of "
+            f"this report with an interval (two or more paired seeds) number m = {m}. Per comparison: the geometric "
+            "mean of the "
+            f"per-seed ratios with its {100 * (1 - alpha):g}% Student-t interval on the log ratios "
+            "(exp(mean ± t·sd/√n) of log r; swapping the reference inverts it), the same interval adjusted for the "
+            f"m comparisons (Bonferroni, level 1 − {alpha:g}/m = {level:.4g}%: the m adjusted intervals hold "
+            f"together with probability at least {100 * (1 - alpha):g}%), the arithmetic mean of the ratios, the "
+            "seeds with a ratio below / above / equal to 1, the two-sided p-value of the t-test of mean log r = 0 "
+            "with its Holm adjustment over the m comparisons, the verdict of the adjusted interval, and for an "
+            "inconclusive one the seeds that would resolve it at the observed spread (half-width calculation: the "
+            "fewest n with t·sd/√n below the distance of the observed mean log r from the threshold, t at the "
+            "adjusted level with n − 1 degrees of freedom, sd the observed one of the log ratios).")
+
+
+def setting_sections(runs: pd.DataFrame, baseline: str | None, fig_dir: str | None = "figures",
+                     stats: pd.DataFrame | None = None, metric: str = DEFAULT_METRIC) -> dict[str, str]:
+    """The markdown of every setting's comparison (method table, paired ratios, decision times).
+
+    ``stats`` (of :func:`report_stats`) holds the comparisons of the whole report; by default those of
+    the settings against ``baseline`` alone.
+    """
     out: dict[str, str] = {}
     mt = method_table(runs)
-    rs = ratio_summary(paired_ratios(runs, baseline)) if baseline else pd.DataFrame()
+    if stats is None:
+        stats = report_stats(runs, baseline, metric=metric)
     for setting in dict.fromkeys(runs["setting"]):
         parts = []
         m = mt[mt["setting"] == setting]
@@ -116,18 +192,12 @@ def setting_sections(runs: pd.DataFrame, baseline: str | None, fig_dir: str | No
             [[r.variant, f"{r.ok}/{r.runs}", _f(r.W_min, 2), _f(r.Y_min, 2), _f(r.WS, 4), _f(r.WS_sd, 4),
               _f(r.detour, 2), _f(r.occupancy, 2), _f(r.served, 1), _f(r.waiting_at_end, 1), _f(r.empty_km, 1)]
              for r in m.itertuples()]))
+        here = _versus_rows(stats, setting, baseline, metric)
         if baseline:
-            r_here = rs[rs["setting"] == setting] if len(rs) else rs
             if baseline not in set(runs[runs["setting"] == setting]["variant"]):
                 parts.append(f"\nNo paired ratios: the reference method `{baseline}` is not in this comparison.")
-            elif len(r_here):
-                parts.append(f"\nPaired ratio of WS to `{baseline}` on the same seeds (below 1: better than "
-                             f"`{baseline}`); mean with its 95% t-interval, geometric mean, seeds on which the "
-                             "method was better.\n")
-                parts.append(_md_table(
-                    ["method", "pairs", "mean ratio", "95% interval", "geometric mean", "better on"],
-                    [[r.variant, str(r.pairs), _f(r.ratio_mean), f"[{_f(r.ci_low)}, {_f(r.ci_high)}]",
-                      _f(r.ratio_geomean), f"{r.better_on}/{r.pairs}"] for r in r_here.itertuples()]))
+            elif len(here):
+                parts.append("\n" + versus_table(here, baseline, metric))
         parts.append("\nDecision wall time (ms; mean over runs of each run's median and p95, max over runs) and "
                      "run wall time (s):\n")
         parts.append(_md_table(
@@ -141,10 +211,38 @@ def setting_sections(runs: pd.DataFrame, baseline: str | None, fig_dir: str | No
         if fig_dir is not None:
             s = slug(setting)
             parts.append(f"\n![waiting and travel times]({fig_dir}/{s}-times.png)")
-            if baseline and len(rs) and len(rs[rs["setting"] == setting]):
+            if baseline and len(here):
                 parts.append(f"![paired ratios]({fig_dir}/{s}-ratios.png)")
         out[str(setting)] = "\n".join(parts) + "\n"
     return out
+
+
+def versus_table(rows: pd.DataFrame, baseline: str, metric: str = DEFAULT_METRIC) -> str:
+    """The caption and markdown table of the rows of :func:`report_stats` that compare variants with ``baseline``."""
+    name, mm = metric_name(metric), int(rows["m"].iloc[0])
+    caption = (f"Paired ratio of {name} to `{baseline}` on the same seeds (below 1: better than `{baseline}`): "
+               f"geometric mean with its 95% interval and its interval adjusted for the m = {mm} comparisons of the "
+               "report (log scale), mean of the ratios, seeds on which the method was better / worse / equal, p and "
+               "Holm-adjusted p of ratio 1, the adjusted interval's verdict, seeds that would resolve an "
+               "inconclusive one.\n")
+    cells = []
+    for r in rows.to_dict("records"):
+        verdict = versus_verdict(r)
+        cells.append([str(r["variant"]), str(r["pairs"]), _f(r["geomean"]), _interval(r["ci_low"], r["ci_high"]),
+                      _interval(r["adj_low"], r["adj_high"]), _f(r["ratio_mean"]),
+                      f"{r['below']} / {r['above']} / {r['equal']}", _p(r["p"]), _p(r["p_holm"]), verdict,
+                      _seeds(seeds_needed(r)) if verdict == "inconclusive" else ""])
+    return caption + "\n" + _md_table(
+        ["method", "pairs", "geometric mean", "95% interval", f"adjusted (m = {mm})", "mean ratio",
+         "better / worse / equal", "p", "Holm p", "verdict", "seeds to resolve"], cells)
+
+
+def _versus_rows(stats: pd.DataFrame, setting: str, baseline: str | None, metric: str) -> pd.DataFrame:
+    """The rows of ``stats`` that compare a variant of ``setting`` with ``baseline`` in the same setting."""
+    if not baseline or not len(stats):
+        return stats.iloc[0:0]
+    return stats[(stats["setting"] == setting) & (stats["ref_setting"] == setting)
+                 & (stats["ref_variant"] == baseline) & (stats["metric"] == metric)]
 
 
 def _seed_text(seeds: Sequence[int]) -> str:
@@ -154,17 +252,25 @@ def _seed_text(seeds: Sequence[int]) -> str:
     return ", ".join(str(s) for s in seeds)
 
 
-def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, baseline: str | None) -> list[Path]:
-    """Per setting: histograms of measured waiting and travel times per method, and the paired ratios."""
+def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, baseline: str | None,
+                  stats: pd.DataFrame | None = None, metric: str = DEFAULT_METRIC) -> list[Path]:
+    """Per setting: histograms of measured waiting and travel times per method, and the paired ratios.
+
+    The ratio figure shows each seed's ratio (log scale), the geometric mean with its 95% interval
+    (black) and its interval adjusted for the report's comparisons (grey), from ``stats``
+    (:func:`report_stats`; by default the settings against ``baseline`` alone).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     fig_dir = out / "figures"
     fig_dir.mkdir(exist_ok=True)
     written: list[Path] = []
-    ratios = paired_ratios(runs, baseline) if baseline else pd.DataFrame()
+    if stats is None:
+        stats = report_stats(runs, baseline, metric=metric)
     for setting in dict.fromkeys(runs["setting"]):
         s = slug(str(setting))
         if len(passengers):
@@ -194,24 +300,40 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
                 axes[0].invert_yaxis()
             fig.suptitle(str(setting), fontsize=9)
             written.append(_save(plt, fig, fig_dir / f"{s}-times.png"))
-        r = ratios[ratios["setting"] == setting] if len(ratios) else ratios
-        if len(r):
-            variants = list(dict.fromkeys(r["variant"]))
-            fig, ax = plt.subplots(figsize=(min(16.0, max(4.0, 0.6 * len(variants) + 2)), 4.2))
-            for k, var in enumerate(variants):
-                v = r[r["variant"] == var]["ratio"].to_numpy(dtype=float)
+        here = _versus_rows(stats, str(setting), baseline, metric)
+        if baseline and len(here):
+            fig, ax = plt.subplots(figsize=(min(16.0, max(4.0, 0.6 * len(here) + 2)), 4.2))
+            shown = [1.0]  # the axis covers the seeds and the 95% intervals; wider adjusted ones run off it
+            for k, row in enumerate(here.to_dict("records")):
+                c = Comparison(str(setting), str(row["variant"]), str(setting), baseline, metric)
+                v = paired_values(runs, c)["ratio"].to_numpy(dtype=float)
+                v = v[np.isfinite(v) & (v > 0)]
                 jitter = np.linspace(-0.15, 0.15, len(v)) if len(v) > 1 else np.zeros(len(v))
                 ax.plot(k + jitter, v, "o", alpha=0.6, markersize=4)
-                m, lo, hi = t_interval(v)
-                if math.isfinite(lo):
-                    ax.errorbar([k + 0.3], [m], yerr=[[m - lo], [hi - m]], fmt="s", color="black", capsize=3)
-                else:
-                    ax.plot([k + 0.3], [m], "s", color="black")
+                shown += list(v)
+                gm = float(row["geomean"])
+                if not math.isfinite(gm):
+                    continue
+                for lo, hi, color, width in ((row["adj_low"], row["adj_high"], "grey", 1.0),
+                                             (row["ci_low"], row["ci_high"], "black", 2.0)):
+                    if math.isfinite(lo) and math.isfinite(hi):
+                        ax.errorbar([k + 0.3], [gm], yerr=[[gm - lo], [hi - gm]], fmt="none", ecolor=color,
+                                    elinewidth=width, capsize=3)
+                ax.plot([k + 0.3], [gm], "s", color="black")
+                shown += [x for x in (row["ci_low"], row["ci_high"]) if math.isfinite(x)]
+            ax.set_yscale("log")
+            ax.set_ylim(min(shown) / 1.3, max(shown) * 1.3)
+            plain = FuncFormatter(lambda y, _: f"{y:.3g}")  # 0.8, 1, 1.5: not 10^0
+            ax.yaxis.set_major_formatter(plain)
+            ax.yaxis.set_minor_formatter(plain)
+            ax.tick_params(axis="y", which="both", labelsize=7)
+            ax.set_xlim(-0.5, len(here) - 0.2)
             ax.axhline(1.0, color="grey", linestyle="--", linewidth=1)
-            ax.set_xticks(range(len(variants)))
-            ax.set_xticklabels(variants, rotation=35, ha="right", fontsize=7)
-            ax.set_ylabel(f"WS / WS of {baseline} (same seed)")
-            ax.set_title(str(setting), fontsize=9)
+            ax.set_xticks(range(len(here)))
+            ax.set_xticklabels(list(here["variant"]), rotation=35, ha="right", fontsize=7)
+            ax.set_ylabel(f"{metric_name(metric)} / {metric_name(metric)} of {baseline} (same seed)")
+            ax.set_title(f"{setting}\ngeometric mean; 95% (black), adjusted m = {int(here['m'].iloc[0])} (grey)",
+                         fontsize=8)
             written.append(_save(plt, fig, fig_dir / f"{s}-ratios.png"))
     return written
 
@@ -225,19 +347,30 @@ def _save(plt: Any, fig: Any, path: Path) -> Path:
 
 
 def report_markdown(runs: pd.DataFrame, baseline: str | None, *, title: str, command: str,
-                    versions: dict[str, str], figures: bool = True, preface: str = "") -> str:
-    """The whole ``report.md`` of a comparison."""
+                    versions: dict[str, str], figures: bool = True, preface: str = "",
+                    stats: pd.DataFrame | None = None, metric: str = DEFAULT_METRIC) -> str:
+    """The whole ``report.md`` of a comparison.
+
+    ``stats`` (of :func:`report_stats`) holds every comparison of the report, those of a ``preface``
+    (the claims of ``rsopt reproduce``) included, so that one ``m`` adjusts them all; by default the
+    settings against ``baseline`` alone.
+    """
+    if stats is None:
+        stats = report_stats(runs, baseline, metric=metric)
     lines = [f"# {title or 'Comparison'}", "", f"Command: `{command}`", ""]
     n_ok = int((runs["status"] == "ok").sum())
     lines.append(f"{len(runs)} runs, {n_ok} finished. Every run can be repeated alone with the `rsopt run` "
                  "command recorded in its `runs/*.json`; wall-time columns aside, the numbers do not depend "
-                 "on the number of workers or the scheduler.")
+                 "on the number of workers or the scheduler. `rsopt report DIR` writes this report again from "
+                 "the records.")
     lines.append("")
     vers = ", ".join(f"{k} {v}" for k, v in versions.items())
     lines.append(f"Versions: {vers}.")
     lines.append("")
+    if len(stats):
+        lines += [stats_paragraph(stats), ""]
     if preface:
         lines += [preface, "", "# Every setting in detail", ""]
-    for setting, body in setting_sections(runs, baseline, "figures" if figures else None).items():
+    for setting, body in setting_sections(runs, baseline, "figures" if figures else None, stats, metric).items():
         lines += [f"## {setting}", "", body]
     return "\n".join(lines)

@@ -1,8 +1,10 @@
 """``rsopt reproduce``: the paper's experiment grid (spec §6, T1-T10) on the shipped instances.
 
 Each paper table becomes a set of runs (:class:`rsopt.experiment.spec.RunSpec`); the report puts the paper's
-numbers and ours side by side and marks each qualitative claim of spec §6 as holding or not, with
-paired ratios and their 95% intervals. Our instances are not the paper's (its NYC areas and demand
+numbers and ours side by side and decides each qualitative claim of spec §6 by one rule
+(:func:`rsopt.experiment.stats.claim_verdict`): it holds when the paired ratios' interval, adjusted for
+every comparison of the report, clears the claim's threshold, does not hold when it clears the other
+side, and is inconclusive otherwise. Our instances are not the paper's (its NYC areas and demand
 slices are not published; spec §6), so absolute numbers are not expected to match: the orderings
 and ratios are what is checked.
 """
@@ -11,20 +13,36 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
+from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from rsopt.core.methods import Variant, variant
 from rsopt.engines.base import RunOptions
-from rsopt.experiment.report import t_interval
+from rsopt.experiment.report import report_stats
 from rsopt.experiment.spec import Experiment, RunSpec, setting_name
+from rsopt.experiment.stats import (
+    DEFAULT_METRIC,
+    INCONCLUSIVE,
+    Comparison,
+    Direction,
+    all_hold,
+    claim_verdict,
+    metric_name,
+    paired_values,
+    seeds_needed,
+)
 
 OMEGAS = (0.05, 0.5, 0.95)
 #: Which of our methods stands for the paper's RHC and GH: the spec's literal readings, and ours.
 RHC = ("rhc", "rhc-paper")
 GH = ("gh-paper", "gh")
+#: The reference of the per-setting tables of the reproduction's report.
+BASELINE = "gh"
+#: The claim "RHC's WS beats GH's by a factor of 1.8-2.5": RHC / GH below 1 / 1.8.
+FACTOR = 1.8
 
 
 @dataclass(frozen=True)
@@ -133,7 +151,7 @@ def plan(quick: bool, seeds: tuple[int, ...] | None = None) -> Experiment:
     variants = tuple(dict.fromkeys(v for v in wanted.values()))
     return Experiment(
         instances=tuple(dict.fromkeys(x.instance for x in st.values())), variants=variants, seeds=seeds,
-        omegas=OMEGAS, options=RunOptions(), baseline="gh", run_timeout=1800.0,
+        omegas=OMEGAS, options=RunOptions(), baseline=BASELINE, run_timeout=1800.0,
         title="Reproduction of Chen & Cassandras (spec §6)" + (" — quick grid" if quick else ""),
         explicit=tuple(specs),
     )
@@ -149,29 +167,52 @@ def _mean(runs: pd.DataFrame, key: str, method: str, col: str) -> float:
     return float(v.mean()) if len(v) else math.nan
 
 
-def _paired(runs: pd.DataFrame, key_a: str, a: str, key_b: str, b: str) -> np.ndarray:
-    """Per seed: WS of (key_a, a) over WS of (key_b, b), on the seeds where both finished."""
-    ok = runs[runs["status"] == "ok"]
-    x = ok[(ok["setting"] == key_a) & (ok["variant"] == a)].set_index("seed")["weighted_sum"]
-    y = ok[(ok["setting"] == key_b) & (ok["variant"] == b)].set_index("seed")["weighted_sum"]
-    common = sorted(set(x.index) & set(y.index))
-    return np.array([float(x[s]) / float(y[s]) for s in common])
-
-
 def _f(x: float | None, nd: int = 2) -> str:
     return "–" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
 
 
-def _ratio_text(r: np.ndarray) -> str:
-    m, lo, hi = t_interval(r)
-    if not len(r):
+def _ratio_text(row: Mapping[str, Any]) -> str:
+    """Geometric mean [95% interval] (n) of a row of :func:`~rsopt.experiment.stats.summarize`."""
+    if not row["pairs"] or not math.isfinite(row["geomean"]):
         return "–"
-    ci = f" [{lo:.3f}, {hi:.3f}]" if math.isfinite(lo) else ""
-    return f"{m:.3f}{ci} (n={len(r)})"
+    ci = f" [{row['ci_low']:.3f}, {row['ci_high']:.3f}]" if math.isfinite(row["ci_low"]) else ""
+    return f"{row['geomean']:.3f}{ci} (n={row['pairs']})"
 
 
-def paper_report(runs: pd.DataFrame, quick: bool) -> str:
-    """The paper-against-ours tables and the verdict on every qualitative claim of spec §6."""
+def _adjusted_text(row: Mapping[str, Any]) -> str:
+    if not math.isfinite(row["adj_low"]):
+        return "–"
+    return f"[{row['adj_low']:.3f}, {row['adj_high']:.3f}]"
+
+
+@dataclass(frozen=True)
+class PaperPreface:
+    """The paper's tables and its claims checked, before the settings of the reproduction's report.
+
+    A :class:`rsopt.experiment.sweep.Preface`: its comparisons (the claims') are adjusted together
+    with the report's own, and ``sweep.json`` names it so that ``rsopt report`` writes it again.
+    """
+
+    quick: bool
+    metric: str = DEFAULT_METRIC
+
+    def comparisons(self, runs: pd.DataFrame) -> list[Comparison]:
+        return claim_comparisons(runs, settings(self.quick), self.metric)
+
+    def text(self, runs: pd.DataFrame, stats: pd.DataFrame) -> str:
+        return paper_report(runs, self.quick, stats, self.metric)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"kind": "reproduce", "quick": self.quick, "metric": self.metric}
+
+
+def paper_report(runs: pd.DataFrame, quick: bool, stats: pd.DataFrame | None = None,
+                 metric: str = DEFAULT_METRIC) -> str:
+    """The paper-against-ours tables and the verdict on every qualitative claim of spec §6.
+
+    ``stats`` holds the comparisons of the whole report (:func:`rsopt.experiment.report.report_stats`
+    with the claims' as extra); by default the claims' and the settings' against :data:`BASELINE`.
+    """
     st = settings(quick)
     out = ["## The paper's tables and ours", "",
            "Ours: mean over seeds of the runs that finished. `rhc` is our chosen readings, `rhc-paper` the spec's "
@@ -207,51 +248,125 @@ def paper_report(runs: pd.DataFrame, quick: bool) -> str:
                          _f(float(pd.to_numeric(g["decision_ms_p95"]).mean()), 2)])
     out.append(_table(["setting", "method", "paper s", "our run wall s", "decision ms median", "p95"], rows))
     out += ["", "## The paper's claims, checked", ""]
-    out += claims(runs, st)
+    out += claims(runs, st, stats, metric)
     return "\n".join(out)
 
 
-def claims(runs: pd.DataFrame, st: dict[str, Setting]) -> list[str]:
-    """Each qualitative claim of spec §6, with the numbers that decide it."""
-    lines = []
-    lines.append("**RHC's WS beats GH's by a factor of 1.8-2.5 in every setting** (holds where RHC/GH ≤ 1/1.8 = "
-                 "0.556). Paired ratio RHC / GH on the same seeds, mean [95% interval]:")
-    lines.append("")
-    rows = []
+def _versus(st: dict[str, Setting], metric: str) -> list[tuple[str, str, str, str, Comparison]]:
+    """The comparisons of "RHC beats GH": (table, setting, RHC, GH, comparison)."""
+    out = []
     for table, name in VERSUS.items():
         key = _setting_key(st[name], 0.5)
-        for r in RHC:
-            for g in GH:
-                ratio = _paired(runs, key, r, key, g)
-                if not len(ratio):
-                    continue
-                verdict = "holds" if float(ratio.mean()) <= 1 / 1.8 else "does not hold"
-                rows.append([table, st[name].about, f"`{r}` / `{g}`", _ratio_text(ratio), verdict])
-    lines.append(_table(["table", "setting", "ratio", "mean [95% CI]", "claim"], rows))
-    for what, col in (("Occupancy rises with ω", "occupancy"), ("Y rises with ω", "mean_travel_min")):
-        lines += ["", f"**{what}** (T1, T4, T6): means at ω = 0.05 / 0.5 / 0.95.", ""]
-        rows = []
-        for table, name in SWEEPS.items():
-            for m in RHC:
-                vals = [_mean(runs, _setting_key(st[name], w), m, col) for w in OMEGAS]
-                if not all(math.isfinite(v) for v in vals):
-                    continue
-                ok = vals[0] < vals[1] < vals[2]
-                rows.append([table, st[name].about, f"`{m}`", " / ".join(_f(v) for v in vals),
-                             "holds" if ok else "does not hold"])
-        lines.append(_table(["table", "setting", "method", "values", "claim"], rows))
-    lines += ["", "**More vehicles lower WS** (T3, T8): paired ratio WS(more vehicles) / WS(fewer), same seeds.", ""]
-    rows = []
+        out += [(table, name, r, g, Comparison(key, r, key, g, metric)) for r in RHC for g in GH]
+    return out
+
+
+def _rises(st: dict[str, Setting], col: str) -> list[tuple[str, str, str, list[Comparison]]]:
+    """The comparisons of "``col`` rises with ω": (table, setting, method, [ω 0.5 / 0.05, ω 0.95 / 0.5])."""
+    out = []
+    for table, name in SWEEPS.items():
+        for m in RHC:
+            keys = [_setting_key(st[name], w) for w in OMEGAS]
+            out.append((table, name, m, [Comparison(b, m, a, m, col) for a, b in zip(keys, keys[1:], strict=False)]))
+    return out
+
+
+def _fleets(st: dict[str, Setting], metric: str) -> list[tuple[str, str, str, str, Comparison]]:
+    """The comparisons of "more vehicles lower WS": (table, fewer, more, method, comparison)."""
+    out = []
     for table, (few, many) in FLEETS.items():
         for m in RHC:
-            ratio = _paired(runs, _setting_key(st[many], 0.5), m, _setting_key(st[few], 0.5), m)
-            if not len(ratio):
+            c = Comparison(_setting_key(st[many], 0.5), m, _setting_key(st[few], 0.5), m, metric)
+            out.append((table, few, many, m, c))
+    return out
+
+
+RISES = (("Occupancy rises with ω", "occupancy"), ("Y rises with ω", "mean_travel_min"))
+
+
+def claim_comparisons(runs: pd.DataFrame, st: dict[str, Setting], metric: str = DEFAULT_METRIC) -> list[Comparison]:
+    """Every paired comparison a claim of spec §6 is decided on, of those the runs can make (a seed pairs them)."""
+    comps = [c for *_, c in _versus(st, metric)]
+    for _, col in RISES:
+        comps += [c for *_, steps in _rises(st, col) for c in steps]
+    comps += [c for *_, c in _fleets(st, metric)]
+    return [c for c in comps if len(paired_values(runs, c))]
+
+
+def _verdict(row: Mapping[str, Any], threshold: float, direction: Direction) -> str:
+    return claim_verdict(float(row["adj_low"]), float(row["adj_high"]), threshold, direction)
+
+
+def _to_resolve(rows: list[tuple[Mapping[str, Any], float, str]]) -> str:
+    """Seeds that would resolve the inconclusive comparisons of a claim (the most any of them needs)."""
+    needs = [seeds_needed(r, threshold) for r, threshold, v in rows if v == INCONCLUSIVE]
+    if not needs:
+        return ""
+    if any(n is None for n in needs):
+        return "–"
+    return str(max(n for n in needs if n is not None))
+
+
+def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | None = None,
+           metric: str = DEFAULT_METRIC) -> list[str]:
+    """Each qualitative claim of spec §6, with the numbers that decide it and its verdict.
+
+    Every verdict is :func:`~rsopt.experiment.stats.claim_verdict` of the interval adjusted for the
+    ``m`` comparisons of ``stats`` (by default the claims' and the settings' against :data:`BASELINE`).
+    """
+    if stats is None:
+        stats = report_stats(runs, BASELINE, claim_comparisons(runs, st, metric), metric=metric)
+    found = {Comparison(r["setting"], r["variant"], r["ref_setting"], r["ref_variant"], r["metric"]): r
+             for r in stats.to_dict("records")}
+    m = int(stats["m"].iloc[0]) if len(stats) else 0
+    name = metric_name(metric)
+    lines = [f"Every claim is decided by the paired ratios' interval adjusted for the m = {m} comparisons of this "
+             "report (Bonferroni; docs/compare.md): it **holds** when that interval lies wholly on the claim's side "
+             "of its threshold, **does not hold** when it lies wholly on the other side, and is **inconclusive** "
+             "otherwise; an inconclusive claim gives the seeds that would resolve it at the observed spread.", ""]
+    cut = 1 / FACTOR
+    lines.append(f"**RHC's {name} beats GH's by a factor of 1.8-2.5 in every setting** (threshold: RHC / GH below "
+                 f"1/{FACTOR:g} = {cut:.3f}). Paired ratio RHC / GH on the same seeds: geometric mean [95% interval], "
+                 "adjusted interval:")
+    lines.append("")
+    rows = []
+    for table, setting, r, g, c in _versus(st, metric):
+        row = found.get(c)
+        if row is None:
+            continue
+        v = _verdict(row, cut, "below")
+        rows.append([table, st[setting].about, f"`{r}` / `{g}`", _ratio_text(row), _adjusted_text(row), v,
+                     _to_resolve([(row, cut, v)])])
+    lines.append(_table(["table", "setting", "ratio", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
+                         "seeds to resolve"], rows))
+    for what, col in RISES:
+        lines += ["", f"**{what}** (T1, T4, T6): means at ω = 0.05 / 0.5 / 0.95, and the paired ratios of the "
+                  "same method at ω 0.5 / 0.05 and 0.95 / 0.5 on the same seeds (threshold: both above 1).", ""]
+        rows = []
+        for table, setting, meth, steps in _rises(st, col):
+            got = [found.get(c) for c in steps]
+            if any(x is None for x in got):
                 continue
-            _, _, hi = t_interval(ratio)
-            verdict = "holds" if float(ratio.mean()) < 1 and (not math.isfinite(hi) or hi < 1) else (
-                "holds on the mean only" if float(ratio.mean()) < 1 else "does not hold")
-            rows.append([table, f"{st[many].about} vs {st[few].about}", f"`{m}`", _ratio_text(ratio), verdict])
-    lines.append(_table(["table", "settings", "method", "mean [95% CI]", "claim"], rows))
+            step_rows = [x for x in got if x is not None]
+            vals = [_mean(runs, _setting_key(st[setting], w), meth, col) for w in OMEGAS]
+            verdicts = [_verdict(x, 1.0, "above") for x in step_rows]
+            rows.append([table, st[setting].about, f"`{meth}`", " / ".join(_f(v) for v in vals),
+                         *(f"{_ratio_text(x)} {_adjusted_text(x)}" for x in step_rows), all_hold(verdicts),
+                         _to_resolve([(x, 1.0, v) for x, v in zip(step_rows, verdicts, strict=True)])])
+        lines.append(_table(["table", "setting", "method", "means", "ω 0.5 / 0.05 [95%] [adjusted]",
+                             "ω 0.95 / 0.5 [95%] [adjusted]", "claim", "seeds to resolve"], rows))
+    lines += ["", f"**More vehicles lower {name}** (T3, T8): paired ratio {name}(more vehicles) / {name}(fewer), "
+              "same seeds (threshold: below 1).", ""]
+    rows = []
+    for table, few, many, meth, c in _fleets(st, metric):
+        row = found.get(c)
+        if row is None:
+            continue
+        v = _verdict(row, 1.0, "below")
+        rows.append([table, f"{st[many].about} vs {st[few].about}", f"`{meth}`", _ratio_text(row),
+                     _adjusted_text(row), v, _to_resolve([(row, 1.0, v)])])
+    lines.append(_table(["table", "settings", "method", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
+                         "seeds to resolve"], rows))
     return lines
 
 

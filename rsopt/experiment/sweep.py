@@ -5,7 +5,9 @@ asks (:mod:`rsopt.experiment.executors`) and its record saved at once by this pr
 (:class:`~rsopt.experiment.store.SweepStore`), so an interrupted sweep (SIGINT, SIGTERM, SIGKILL, a
 power cut) loses no finished run, and ``resume`` skips every run whose record is there and intact and
 redoes the others. The tables (``runs.csv``, ``passengers.csv``) and the report are rebuilt from the
-records.
+records; what the report holds that the records do not (the command, its preface) is kept in
+``sweep.json``, so that :func:`report_folder` (``rsopt report DIR``) writes the same report again
+from the folder alone.
 
 The library installs no signal handler and decides no exit code: an interrupt (``KeyboardInterrupt``,
 or whatever the caller raises as one) stops :func:`run_experiment`, which keeps the finished runs and
@@ -16,25 +18,27 @@ SIGTERM onto that and the outcome onto its exit code.
 from __future__ import annotations
 
 import io
+import json
 import math
 import os
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import pandas as pd
 
 from rsopt.core.errors import InputError
 from rsopt.core.instances import get_instance
+from rsopt.core.methods import Variant
 from rsopt.core.records import EndKind
-from rsopt.engines.base import load_engine, stop_rule
+from rsopt.engines.base import RunOptions, load_engine, stop_rule
 from rsopt.experiment.executors import connect_dask, execute, run_dask, run_pool
-from rsopt.experiment.files import atomic_write
+from rsopt.experiment.files import FolderLock, atomic_write, folder_kind
 from rsopt.experiment.progress import SweepProgress
-from rsopt.experiment.report import method_table, paired_ratios, ratio_summary, report_markdown, write_figures
-from rsopt.experiment.runner import package_versions
+from rsopt.experiment.report import method_table, report_markdown, report_stats, write_figures
 from rsopt.experiment.spec import Experiment, RunSpec
+from rsopt.experiment.stats import DEFAULT_METRIC, Comparison, metric_name
 from rsopt.experiment.store import RUN_COLUMNS, SweepStore, finished_records
 
 
@@ -171,45 +175,177 @@ def check_experiment(experiment: Experiment, specs: Sequence[RunSpec]) -> None:
 
 
 
+@runtime_checkable
+class Preface(Protocol):
+    """What a report puts before its settings (``rsopt reproduce``: the paper's tables and its claims checked).
+
+    ``comparisons`` are the paired comparisons the text decides, adjusted in one family with the
+    report's own; ``to_json`` names the preface in ``sweep.json`` so that :func:`report_folder` can
+    build it again (:func:`preface_from_json`).
+    """
+
+    def comparisons(self, runs: pd.DataFrame) -> list[Comparison]: ...
+
+    def text(self, runs: pd.DataFrame, stats: pd.DataFrame) -> str: ...
+
+    def to_json(self) -> dict[str, Any]: ...
+
+
+def preface_from_json(doc: Mapping[str, Any] | None) -> Preface | str | None:
+    """The preface recorded in ``sweep.json``: a named one built again, or the text of an unnamed one."""
+    if not doc:
+        return None
+    if doc.get("kind") == "reproduce":
+        from rsopt.experiment.reproduce import PaperPreface
+
+        return PaperPreface(quick=bool(doc["quick"]))
+    return str(doc.get("text", ""))
+
+
 def write_results(
     done: SweepRun, *, command: str = "rsopt compare", figures: bool = True,
-    preface: Callable[[pd.DataFrame], str] | None = None,
+    preface: Preface | Callable[[pd.DataFrame], str] | None = None, metric: str = DEFAULT_METRIC,
 ) -> pd.DataFrame:
-    """Write the tables, report and figures of ``done`` (a partial report when it was stopped); return runs."""
-    exp, out = done.experiment, done.store.out
-    finished = done.finished
+    """Write the tables, report and figures of ``done`` (a partial report when it was stopped); return runs.
+
+    ``preface``: a :class:`Preface`, or a function of the run table giving text (kept as text in
+    ``sweep.json``). The report is written by :func:`write_report` from what ``sweep.json`` then
+    holds, as :func:`report_folder` writes it again.
+    """
+    out = done.store.out
     try:
-        runs, passengers = write_tables(done.store, finished)
+        runs, passengers = write_tables(done.store, done.finished)
         if len(runs):
-            if figures:
-                write_figures(out, runs, passengers, exp.baseline)
-            text = report_markdown(runs, exp.baseline, title=exp.title or "Comparison",
-                                   command=command, versions=package_versions(), figures=figures,
-                                   preface=preface(runs) if preface is not None else "")
-            if done.stopped:
-                text += (f"\n**Partial:** the sweep was stopped after {len(finished)} of {len(done.specs)} runs; "
-                         "run the same command with `--resume` to finish it.\n")
-            atomic_write(out / "report.md", text)
+            doc = read_sweep_doc(out)
+            if preface is None or isinstance(preface, Preface):
+                named = preface.to_json() if preface is not None else None
+            else:
+                named = {"text": preface(runs)}
+            doc["report"] = {"command": command, "figures": figures, "stopped": done.stopped, "metric": metric,
+                             "preface": named}
+            atomic_write(out / "sweep.json", json.dumps(doc, indent=1, default=str) + "\n")
+            write_report(out, runs, passengers, doc)
     finally:
         done.store.release()  # the folder is free for the next command
     return runs
 
 
+def write_report(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, doc: Mapping[str, Any]) -> str:
+    """Write ``report.md`` and the figures of the runs of ``out`` from ``doc`` (``sweep.json``); return the text.
+
+    Everything the report shows comes from the runs and ``doc``: the title and the reference from its
+    settings, the package versions of the sweep, and its ``report`` entry (the command, figures or not,
+    stopped or not, the metric, the preface). A folder whose sweep wrote no report (killed) gets the
+    defaults: ``rsopt compare``, figures, and stopped when runs are missing.
+    """
+    settings = doc.get("settings", {})
+    baseline, title = settings.get("baseline"), settings.get("title") or "Comparison"
+    n_specs = len(doc.get("runs", []))
+    meta = doc.get("report") or {"command": "rsopt compare", "figures": True, "stopped": len(runs) < n_specs,
+                                 "metric": DEFAULT_METRIC, "preface": None}
+    metric = str(meta.get("metric") or DEFAULT_METRIC)
+    preface = preface_from_json(meta.get("preface"))
+    extra = preface.comparisons(runs) if isinstance(preface, Preface) else []
+    stats = report_stats(runs, baseline, extra, metric=metric)
+    if isinstance(preface, Preface):
+        preface_text = preface.text(runs, stats)
+    else:
+        preface_text = preface or ""
+    if meta.get("figures", True):
+        write_figures(out, runs, passengers, baseline, stats, metric)
+    text = report_markdown(runs, baseline, title=title, command=str(meta.get("command", "rsopt compare")),
+                           versions=dict(doc.get("versions", {})), figures=bool(meta.get("figures", True)),
+                           preface=preface_text, stats=stats, metric=metric)
+    if meta.get("stopped"):
+        text += (f"\n**Partial:** the sweep was stopped after {len(runs)} of {n_specs} runs; "
+                 "run the same command with `--resume` to finish it.\n")
+    atomic_write(out / "report.md", text)
+    return text
+
+
+def read_sweep_doc(out: Path) -> dict[str, Any]:
+    """``sweep.json`` of the comparison in ``out``; a folder that holds none is one line of error."""
+    kind = folder_kind(out) if out.is_dir() else None
+    if kind == "run":
+        raise InputError(f"{str(out)!r} holds a run (summary.json), not a comparison")
+    try:
+        doc = json.loads((out / "sweep.json").read_text())
+    except OSError:
+        raise InputError(f"{str(out)!r} holds no comparison (no sweep.json)") from None
+    except ValueError:
+        raise InputError(f"{str(out)!r}: sweep.json is not valid JSON") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("runs"), list):
+        raise InputError(f"{str(out)!r}: sweep.json lists no runs")
+    return doc
+
+
+def spec_from_json(d: Mapping[str, Any]) -> RunSpec:
+    """The run spec a ``sweep.json`` entry (:meth:`RunSpec.to_json`) was written from; its key is checked."""
+    opts = dict(d["options"])
+    if "engine_options" in opts:
+        opts["engine_options"] = tuple(tuple(x) for x in opts["engine_options"])
+    v = Variant(d["method"], tuple((str(k), x) for k, x in d["overrides"]), None,
+                {str(k): x for k, x in d["parameters"]})
+    if d.get("label") and d["label"] != v.canonical:
+        v = replace(v, name=d["label"])
+    spec = RunSpec(d["instance"], v, int(d["seed"]), float(d["omega"]), RunOptions(**opts))
+    if spec.key != d.get("key"):
+        raise InputError(f"sweep.json: run {d.get('key')!r} does not rebuild to its key ({spec.key})")
+    return spec
+
+
+@dataclass(frozen=True)
+class FolderReport:
+    """What :func:`report_folder` wrote: the run table, the reference and metric of its ratios, the text."""
+
+    runs: pd.DataFrame
+    baseline: str | None
+    metric: str
+    text: str
+
+
+def report_folder(out: Path) -> FolderReport:
+    """Write ``report.md`` and the figures of the comparison in ``out`` again, from its records alone.
+
+    Nothing is run: the runs are the intact records (``runs/KEY.json`` and their passengers) of the
+    runs ``sweep.json`` lists, in its order, and the report is :func:`write_report`'s, so it is byte for
+    byte the one the sweep wrote (with the statistics of this version of the code). The folder's lock
+    is held meanwhile (a sweep in it is refused, as it refuses a second sweep).
+    """
+    doc = read_sweep_doc(out)
+    specs = [spec_from_json(d) for d in doc["runs"]]
+    lock = FolderLock(out)
+    lock.acquire()
+    try:
+        found = finished_records(specs, SweepStore(out))
+        records = [found[s.key] for s in specs if s.key in found]
+        if not records:
+            raise InputError(f"{str(out)!r} holds no run records (runs/*.json): nothing to report")
+        runs, passengers = tables(records)
+        text = write_report(out, runs, passengers, doc)
+    finally:
+        lock.release()
+    meta = doc.get("report") or {}
+    return FolderReport(runs, doc.get("settings", {}).get("baseline"), str(meta.get("metric") or DEFAULT_METRIC),
+                        text)
+
+
 def sweep(
     experiment: Experiment, out: Path, *, workers: int | None = None, scheduler: str | None = None,
     resume: bool = False, force: bool = False, command: str = "rsopt compare", progress: bool = True,
-    figures: bool = True, preface: Callable[[pd.DataFrame], str] | None = None, alarm: bool = False,
+    figures: bool = True, preface: Preface | Callable[[pd.DataFrame], str] | None = None, alarm: bool = False,
+    metric: str = DEFAULT_METRIC,
 ) -> tuple[pd.DataFrame, bool]:
     """Run ``experiment`` into ``out`` and write its tables, report and figures.
 
     Returns the run table and whether the sweep was stopped early by an interrupt (the finished runs
     are kept and tabulated; ``resume=True`` completes the sweep later). ``workers`` local processes
     (default: the cores), or the Dask cluster at ``scheduler``; ``force`` starts a sweep in ``out``
-    again; ``alarm``: see :func:`run_sweep`.
+    again; ``alarm``: see :func:`run_sweep`; ``metric``: the run-table column of the paired comparisons.
     """
     done = run_experiment(experiment, out, workers=workers, scheduler=scheduler, resume=resume, force=force,
                           progress=progress, alarm=alarm)
-    runs = write_results(done, command=command, figures=figures, preface=preface)
+    runs = write_results(done, command=command, figures=figures, preface=preface, metric=metric)
     return runs, done.stopped
 
 
@@ -229,30 +365,39 @@ def write_tables(store: SweepStore, records: Sequence[dict[str, Any]]) -> tuple[
     return runs, passengers
 
 
-def console_table(runs: pd.DataFrame, baseline: str | None) -> str:
-    """A compact plain-text summary of every setting (what ``rsopt compare`` prints)."""
+def console_table(runs: pd.DataFrame, baseline: str | None, metric: str = DEFAULT_METRIC) -> str:
+    """A compact plain-text summary of every setting (what ``rsopt compare`` prints).
+
+    The paired ratio to ``baseline`` is the geometric mean with its 95% interval on the log scale, not
+    adjusted for the number of comparisons (``report.md`` gives the adjusted ones and the verdicts).
+    """
     mt = method_table(runs)
-    rs = ratio_summary(paired_ratios(runs, baseline)) if baseline else pd.DataFrame()
+    rs = report_stats(runs, baseline, metric=metric)
+    name = metric_name(metric)
     lines = []
     for setting in dict.fromkeys(runs["setting"]):
         seeds = sorted(runs[runs["setting"] == setting]["seed"].unique())
         lines.append(f"{setting}  (seeds {','.join(str(s) for s in seeds)})")
-        ref = f"WS / {baseline or '-'} [95% CI]"
-        lines.append(f"  {'method':<34} {'ok':>5} {'W min':>6} {'Y min':>6} {'WS':>7}  {ref:<26} {'p95 ms':>7}")
+        ref = f"{name} / {baseline or '-'} geo-mean [95% CI]"
+        lines.append(f"  {'method':<34} {'ok':>5} {'W min':>6} {'Y min':>6} {'WS':>7}  {ref:<28} {'b/w/e':>7} "
+                     f"{'p95 ms':>7}")
         for r in mt[mt["setting"] == setting].itertuples():
-            ratio = ""
-            if baseline and len(rs):
-                q = rs[(rs["setting"] == setting) & (rs["variant"] == r.variant)]
-                if len(q):
-                    q0 = q.iloc[0]
-                    ci = (f" [{q0.ci_low:.3f}, {q0.ci_high:.3f}]" if math.isfinite(q0.ci_low) else "")
-                    ratio = f"{q0.ratio_mean:.3f}{ci}"
-                elif r.variant == baseline:
-                    ratio = "1 (reference)"
+            ratio, bwe = "", ""
+            q = rs[(rs["setting"] == setting) & (rs["variant"] == r.variant)] if len(rs) else rs
+            if len(q):
+                q0 = q.iloc[0]
+                ci = f" [{q0.ci_low:.3f}, {q0.ci_high:.3f}]" if math.isfinite(q0.ci_low) else ""
+                ratio = f"{q0.geomean:.3f}{ci}" if math.isfinite(q0.geomean) else "-"
+                bwe = f"{q0.below}/{q0.above}/{q0.equal}"
+            elif baseline and r.variant == baseline:
+                ratio = "1 (reference)"
 
             def f(x: float, nd: int) -> str:
                 return f"{x:.{nd}f}" if math.isfinite(x) else "-"
 
             lines.append(f"  {r.variant:<34} {r.ok:>2}/{r.runs:<2} {f(r.W_min, 2):>6} {f(r.Y_min, 2):>6} "
-                         f"{f(r.WS, 4):>7}  {ratio:<26} {f(r.ms_p95, 2):>7}")
+                         f"{f(r.WS, 4):>7}  {ratio:<28} {bwe:>7} {f(r.ms_p95, 2):>7}")
+    if len(rs):
+        lines.append(f"{name} ratios seed by seed (b/w/e: seeds better / worse / equal); 95% intervals of the log "
+                     "ratios, not adjusted: report.md adjusts them for the number of comparisons it makes.")
     return "\n".join(lines)
