@@ -282,3 +282,29 @@ def test_report_without_records_is_one_line(tmp_path: Path, capsys: pytest.Captu
     err = capsys.readouterr().err.strip()
     assert err.startswith("rsopt: error: ") and message in err and "\n" not in err
     assert not (d / "report.md").exists()
+
+
+def test_report_again_of_a_stopped_sweep_with_a_preface(tmp_path: Path) -> None:
+    """A stopped sweep's partial report, and a preface given as a function, are written again byte for byte."""
+    import dataclasses
+
+    from rsopt.core.methods import parse_variants
+    from rsopt.experiment.spec import Experiment
+    from rsopt.experiment.sweep import report_folder, run_experiment, write_results
+
+    exp = Experiment(instances=("grid-11",), variants=tuple(parse_variants("gh,nearest")), seeds=(1, 2),
+                     omegas=(0.5,), options=RunOptions(end_time_s=900.0, warmup_s=300.0), baseline="gh")
+    out = tmp_path / "c"
+    done = run_experiment(exp, out, workers=1, progress=False)
+    first = done.specs[0].key
+    for key in list(done.records)[1:]:  # as if the sweep had been stopped after its first run
+        (out / "runs" / f"{key}.json").unlink()
+    partial = dataclasses.replace(done, records={first: done.records[first]}, stopped=True)
+    write_results(partial, command="rsopt compare (test)", figures=False, preface=lambda runs: f"{len(runs)} runs.")
+    text = (out / "report.md").read_text()
+    assert "**Partial:** the sweep was stopped after 1 of 4 runs" in text and "\n1 runs.\n" in text
+    assert json.loads((out / "sweep.json").read_text())["report"]["preface"] == {"text": "1 runs."}
+    (out / "report.md").unlink()
+    again = report_folder(out)
+    assert (out / "report.md").read_text() == text == again.text
+    assert not (out / "figures").exists()
