@@ -32,7 +32,7 @@ from rsopt.experiment.stats import (
     summarize,
     t_pvalue,
 )
-from rsopt.experiment.sweep import console_table, spec_from_json, write_report
+from rsopt.experiment.sweep import console_table, preface_from_json, spec_from_json, write_report
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "docs" / "compare-example" / "runs.csv"
@@ -212,6 +212,8 @@ def test_reproduce_claims_share_the_report_family(tmp_path: Path) -> None:
     doc = {"settings": {"baseline": BASELINE, "title": "t"}, "runs": [], "versions": {"rsopt": "x"},
            "report": {"command": "rsopt reproduce", "figures": False, "stopped": False,
                       "metric": "weighted_sum", "preface": PaperPreface(False).to_json()}}
+    for p in (PaperPreface(False), PaperPreface(True, metric="cohort_weighted_sum")):  # what `rsopt report` builds
+        assert preface_from_json(p.to_json()) == p
     text = write_report(tmp_path, runs, pd.DataFrame(), doc)
     assert paper_report(runs, False, stats) in text
     assert f"number m = {m}." in text and f"adjusted (m = {m})" in text

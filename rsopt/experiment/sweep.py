@@ -198,7 +198,7 @@ def preface_from_json(doc: Mapping[str, Any] | None) -> Preface | str | None:
     if doc.get("kind") == "reproduce":
         from rsopt.experiment.reproduce import PaperPreface
 
-        return PaperPreface(quick=bool(doc["quick"]))
+        return PaperPreface(quick=bool(doc["quick"]), metric=str(doc.get("metric") or DEFAULT_METRIC))
     return str(doc.get("text", ""))
 
 
