@@ -310,3 +310,14 @@ def test_report_again_of_a_stopped_sweep_with_a_preface(tmp_path: Path) -> None:
     again = report_folder(out)
     assert (out / "report.md").read_text() == text == again.text
     assert not (out / "figures").exists()
+
+
+def test_one_seed_is_inconclusive_and_says_so() -> None:
+    """With one seed per comparison no interval exists: m = 0, every verdict inconclusive, and the report says why."""
+    from rsopt.experiment.report import report_markdown
+
+    runs = _full(_runs({"gh": [0.2], "a": [0.1]}))
+    stats = report_stats(runs, "gh")
+    assert stats["m"].iloc[0] == 0 and math.isnan(stats["adj_low"].iloc[0])
+    text = report_markdown(runs, "gh", title="t", command="c", versions={}, figures=False)
+    assert "none has an interval" in text and "| a | 1 | 0.500 | – | – |" in text and "inconclusive" in text

@@ -167,7 +167,9 @@ def stats_paragraph(stats: pd.DataFrame, alpha: float = ALPHA) -> str:
             "with its Holm adjustment over the m comparisons, the verdict of the adjusted interval, and for an "
             "inconclusive one the seeds that would resolve it at the observed spread (half-width calculation: the "
             "fewest n with t·sd/√n below the distance of the observed mean log r from the threshold, t at the "
-            "adjusted level with n − 1 degrees of freedom, sd the observed one of the log ratios).")
+            "adjusted level with n − 1 degrees of freedom, sd the observed one of the log ratios)."
+            + (" No comparison here pairs two or more seeds: none has an interval, every verdict is inconclusive."
+               if m == 0 else ""))
 
 
 def setting_sections(runs: pd.DataFrame, baseline: str | None, fig_dir: str | None = "figures",

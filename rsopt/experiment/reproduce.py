@@ -323,7 +323,9 @@ def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | Non
     lines = [f"Every claim is decided by the paired ratios' interval adjusted for the m = {m} comparisons of this "
              "report (Bonferroni; docs/compare.md): it **holds** when that interval lies wholly on the claim's side "
              "of its threshold, **does not hold** when it lies wholly on the other side, and is **inconclusive** "
-             "otherwise; an inconclusive claim gives the seeds that would resolve it at the observed spread.", ""]
+             "otherwise; an inconclusive claim gives the seeds that would resolve it at the observed spread."
+             + (" No comparison here pairs two or more seeds, so none has an interval and every claim is "
+                "inconclusive: run more seeds." if m == 0 else ""), ""]
     cut = 1 / FACTOR
     lines.append(f"**RHC's {name} beats GH's by a factor of 1.8-2.5 in every setting** (threshold: RHC / GH below "
                  f"1/{FACTOR:g} = {cut:.3f}). Paired ratio RHC / GH on the same seeds: geometric mean [95% interval], "
