@@ -32,7 +32,7 @@ from rsopt.core.instances import custom_instance, get_instance, instance_names
 from rsopt.core.methods import method_names
 from rsopt.core.model import Objective
 from rsopt.core.records import EndKind, EndReason
-from rsopt.engines.base import RunOptions
+from rsopt.engines.base import MEASURES, RunOptions
 from rsopt.experiment.spec import OPTION_FLAGS, Experiment
 
 if TYPE_CHECKING:
@@ -71,6 +71,7 @@ def _run_options(args: argparse.Namespace) -> RunOptions:
         vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
         deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
         check=args.check, engine=args.engine, engine_options=_engine_options(args),
+        measure=args.measure, window_s=args.window, drain_s=args.drain,
     )
 
 
@@ -104,7 +105,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"rsopt: {_settings_line(instance, opts, stop, args)}", file=sys.stderr)
 
     created = prepare_out(out)
-    progress = RunProgress(label=f"{variant.label} on {instance.name}, seed {args.seed}", end_time=stop.end_time,
+    progress = RunProgress(label=f"{variant.label} on {instance.name}, seed {args.seed}",
+                           end_time=stop.limit if stop.cohort_rule else stop.end_time,
                            deliveries=stop.deliveries, enabled=not args.quiet)
     term = _Sigterm(lambda: RunStopped(_SIGTERM_REASON))  # the simulator keeps what it simulated
     try:
@@ -122,13 +124,21 @@ def cmd_run(args: argparse.Namespace) -> int:
                             opts=opts, write_events=args.events)
     w, y = summary["W_min"]["mean"], summary["Y_min"]["mean"]
     ws = summary["WS"]
+    cohort = summary.get("cohort")
+    sample = (f"measured {summary['measured']} (delivered after the warm-up: the metrics' sample)" if cohort is None
+              else f"measured {summary['measured']} (the cohort's delivered passengers: W, Y and WS average them)")
     print(f"{args.method} on {instance.name}, seed {args.seed}, omega {args.omega}: {summary['end_reason']}; "
-          f"measured {summary['measured']} (delivered after the warm-up: the metrics' sample), "
+          f"{sample}, "
           f"delivered {summary['delivered']} (in all), waiting {summary['waiting_at_end']} (not picked up at the end)")
     if ws is not None:
         print(f"W {w:.2f} min  Y {y:.2f} min  WS {ws:.4f}  occupancy "
               f"{summary['occupancy']['occupied_time_avg'] or 0:.2f}  decisions {summary['decisions']} "
               f"(mean {summary['wall']['decision_mean_ms'] or 0:.2f} ms)")
+    if cohort is not None and cohort["size"]:
+        print(f"cohort {cohort['size']} passengers (requested in [{cohort['window_s'][0]:g}, "
+              f"{cohort['window_s'][1]:g}) s), {cohort['unserved']} not delivered at the end: "
+              f"W {cohort['wait_min']:.2f} min  Y {cohort['travel_min']:.2f} min  WS {cohort['weighted_sum']:.4f}"
+              + (" (lower bounds)" if cohort["unserved"] else ""))
     for note in summary["notes"]:
         print(f"note: {note}")
     print(f"wrote {out / 'passengers.csv'}, decisions.csv, summary.json")
@@ -235,7 +245,10 @@ def _settings_line(instance: Any, opts: Any, stop: Any, args: argparse.Namespace
     vehicles = instance.vehicles if opts.vehicles is None else opts.vehicles
     capacity = instance.capacity if opts.capacity is None else opts.capacity
     rate = instance.rate_per_min if opts.rate_per_min is None else opts.rate_per_min
-    if stop.deliveries is not None:
+    if stop.cohort_rule:
+        rule = (f"measure the cohort requesting in [{stop.warmup:g}, {stop.window_end:g}) s, stop when it is "
+                f"delivered or at {stop.limit:g} s")
+    elif stop.deliveries is not None:
         rule = f"stop after {stop.deliveries} measured deliveries"
         rule += f" or at {stop.end_time:g} s" if stop.end_time is not None else ""
     else:
@@ -258,6 +271,7 @@ def _experiment_from_args(args: argparse.Namespace) -> Experiment:
             exp = load_experiment(args.config)
         except InputError as exc:  # the library names the file; the command line says which option gave it
             raise InputError(f"--config {exc}") from None
+        exp = replace(exp, options=_compare_measure(exp.options))
         if args.run_timeout is not None:
             exp = replace(exp, run_timeout=args.run_timeout)
         if args.baseline is not None:
@@ -271,7 +285,7 @@ def _experiment_from_args(args: argparse.Namespace) -> Experiment:
     timeout = args.run_timeout if args.run_timeout is not None else 1800.0
     if not timeout > 0:
         raise InputError(f"--run-timeout {timeout:g} is not a positive number of seconds")
-    opts = _run_options(args)
+    opts = _compare_measure(_run_options(args))
     names = [x.strip() for x in args.instance.split(",")]
     for n in names:
         get_instance(n)  # an unknown name is one line now, not a failed row per run
@@ -284,6 +298,11 @@ def _experiment_from_args(args: argparse.Namespace) -> Experiment:
         omegas=tuple(parse_floats(args.omega, name="omega", lo=0.0, hi=1.0)), options=opts,
         baseline=(args.baseline if args.baseline is not None else "gh") or None, run_timeout=timeout,
     )
+
+
+def _compare_measure(opts: RunOptions) -> RunOptions:
+    """``rsopt compare`` measures the cohort unless a measure is given (``rsopt run`` keeps the instance's rule)."""
+    return replace(opts, measure="cohort") if opts.measure is None else opts
 
 
 def _command_line(args: argparse.Namespace) -> str:
@@ -353,6 +372,15 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--warmup", type=float,
                    help="simulated seconds before measurement starts (default: the instance's, 1200 for the "
                    "shipped instances, 0 for a --trips replay); an --end-time within the warm-up is refused")
+    p.add_argument("--measure", choices=MEASURES,
+                   help="which passengers the metrics average: 'cohort', those requesting in a window after the "
+                   "warm-up, the same for every method (the default of compare), or 'first-k', each method's "
+                   "first --deliveries deliveries (the paper's rule, the default of run); docs/compare.md")
+    p.add_argument("--window", type=float, metavar="SECONDS",
+                   help="the cohort's window after the warm-up (default: about the instance's K requests, "
+                   "60 K / rate; --deliveries or --end-time size it instead when given)")
+    p.add_argument("--drain", type=float, metavar="SECONDS",
+                   help="how long after the window a cohort run waits for its passengers at most (default 7200)")
     p.add_argument("--speed-factor-sigma", type=float, default=0.0,
                    help="per-edge speed factor N(1, sigma) clipped to [0.8, 1.2] (default 0: free flow)")
     p.add_argument("--engine", default="builtin", help="what moves the vehicles: builtin (default) or sumo")

@@ -104,7 +104,9 @@ def summarize(result: RunResult, passengers: pd.DataFrame | None = None) -> dict
     """
     p = passenger_table(result) if passengers is None else passengers
     obj = result.objective
-    m = p[p["measured"]]
+    # A cohort's passengers not delivered by the end are measured too: W, Y and WS average the delivered
+    # ones, the cohort figures all of them (censored at the end); other rules measure delivered passengers only.
+    m = p[p["measured"] & (p["status"] == "delivered")]
     w = m["wait_s"].to_numpy(dtype=float)
     y = m["travel_s"].to_numpy(dtype=float)
     ws = obj.mu_w * float(np.mean(w)) + obj.mu_y * float(np.mean(y)) if len(m) else None
@@ -128,6 +130,7 @@ def summarize(result: RunResult, passengers: pd.DataFrame | None = None) -> dict
         "onboard_at_end": int((p["status"] == "onboard").sum()),
         "waiting_at_end": int((p["status"] == "waiting").sum()),
         "measured": int(len(m)),
+        "cohort": cohort_figures(result, p) if result.stop.cohort_rule else None,
         "W_min": _stats_min(w),
         "Y_min": _stats_min(y),
         "WS": ws,
@@ -157,6 +160,43 @@ def summarize(result: RunResult, passengers: pd.DataFrame | None = None) -> dict
             "decision_max_ms": float(wall.max() * 1e3) if len(wall) else None,
             "events_per_s": n_events / result.wall_s if result.wall_s > 0 else None,
         },
+    }
+
+
+def cohort_figures(result: RunResult, passengers: pd.DataFrame | None = None) -> dict[str, Any]:
+    """The cohort's size, its passengers not delivered, and its mean wait, travel and WS, censored at the end.
+
+    A cohort passenger still waiting at the end counts the wait ``end - request`` and travel 0, one on
+    board the travel ``end - pickup``: for those the figures are lower bounds of what they will be.
+    Under the cohort rule ``result.measured`` is the cohort.
+    """
+    p = passenger_table(result) if passengers is None else passengers
+    cohort = np.asarray(result.measured, dtype=np.int64)
+    end = float(result.end_time)
+    table = p.set_index("passenger")
+    # A partial run may end before a cohort passenger's request: no wait yet, not delivered.
+    known = np.isin(cohort, table.index.to_numpy())
+    req = result.requests.time[cohort] if len(cohort) else np.zeros(0)
+    pick = np.full(len(cohort), np.nan)
+    drop = np.full(len(cohort), np.nan)
+    if known.any():
+        rows = table.loc[cohort[known]]
+        pick[known] = rows["pickup_s"].to_numpy(dtype=float)
+        drop[known] = rows["dropoff_s"].to_numpy(dtype=float)
+    wait = np.where(np.isnan(pick), np.maximum(end - req, 0.0), pick - req)
+    travel = np.where(np.isnan(pick), 0.0, np.where(np.isnan(drop), end - pick, drop - pick))
+    obj = result.objective
+    n = len(cohort)
+    return {
+        "size": n,
+        "unserved": int(np.isnan(drop).sum()),
+        "waiting_at_end": int(np.isnan(pick).sum()),
+        "onboard_at_end": int((~np.isnan(pick) & np.isnan(drop)).sum()),
+        "window_s": [result.stop.warmup, result.stop.window_end],
+        "wait_min": float(np.mean(wait)) / 60.0 if n else None,
+        "travel_min": float(np.mean(travel)) / 60.0 if n else None,
+        "weighted_sum": obj.mu_w * float(np.mean(wait)) + obj.mu_y * float(np.mean(travel)) if n else None,
+        "censored": "lower bounds: passengers not delivered count their wait and travel up to the end",
     }
 
 

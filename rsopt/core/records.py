@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from rsopt.core.errors import InputError
@@ -56,15 +57,25 @@ class StopRule:
         Seconds of simulated time before measurement starts.
     time_limit
         A safety bound on simulated time when only ``deliveries`` is given.
+    window
+        The cohort rule (instead of ``end_time`` and ``deliveries``): the passengers who request in
+        ``[warmup, warmup + window)`` are the cohort, measured whoever serves them first; the run ends when
+        all of them are delivered, or at the drain limit ``warmup + window + drain``.
+    drain
+        Seconds after the window's end that the cohort rule waits for the cohort at most.
     """
 
     end_time: float | None = None
     deliveries: int | None = None
     warmup: float = 0.0
     time_limit: float = 24 * 3600.0
+    window: float | None = None
+    drain: float = 2 * 3600.0
 
     def __post_init__(self) -> None:
-        if self.end_time is None and self.deliveries is None:
+        if self.window is not None:
+            self._check_cohort()
+        elif self.end_time is None and self.deliveries is None:
             raise InputError("stop rule: give an end time or a number of deliveries")
         if self.end_time is not None and not (math.isfinite(self.end_time) and self.end_time > 0):
             raise InputError(f"stop rule: end time {self.end_time!r} is not a positive number of seconds")
@@ -75,12 +86,49 @@ class StopRule:
         if self.end_time is not None and self.warmup >= self.end_time:
             raise InputError(f"stop rule: warm-up {self.warmup} s is not before the end time {self.end_time} s")
 
+    def _check_cohort(self) -> None:
+        window, drain = self.window, self.drain
+        if isinstance(window, bool) or not isinstance(window, (int, float)) or not (
+                math.isfinite(window) and window > 0):
+            raise InputError(f"stop rule: window {window!r} is not a positive number of seconds", param="window")
+        if isinstance(drain, bool) or not isinstance(drain, (int, float)) or not (math.isfinite(drain) and drain >= 0):
+            raise InputError(f"stop rule: drain {drain!r} is not a number of seconds >= 0", param="drain")
+        if self.end_time is not None or self.deliveries is not None:
+            raise InputError("stop rule: a cohort window ends the run on its cohort: give no end time or "
+                             "deliveries with it", param="window")
+
+    @property
+    def cohort_rule(self) -> bool:
+        """The run is measured on a cohort (``window`` is set)."""
+        return self.window is not None
+
+    @property
+    def window_end(self) -> float:
+        """The end of the cohort window (requests at or after it are not in the cohort)."""
+        assert self.window is not None, "not a cohort rule"
+        return self.warmup + self.window
+
     @property
     def limit(self) -> float:
-        """The simulated time after which nothing is processed: the end time, or the safety bound."""
+        """The simulated time after which nothing is processed: the end time, the drain limit of a
+        cohort, or the safety bound."""
+        if self.window is not None:
+            return self.window_end + self.drain
         return self.end_time if self.end_time is not None else self.time_limit
 
+    def cohort(self, request_time: np.ndarray) -> tuple[int, ...]:
+        """The cohort among requests at ``request_time`` (seconds, by passenger id), in id order.
+
+        Known before the run from the requests alone, so every method of a seed has the same cohort.
+        """
+        assert self.window is not None, "not a cohort rule"
+        t = np.asarray(request_time, dtype=float)
+        return tuple(int(i) for i in np.flatnonzero((t >= self.warmup) & (t < self.window_end)))
+
     def describe(self) -> str:
+        if self.window is not None:
+            return (f"the cohort: passengers requesting in [{self.warmup:g}, {self.window_end:g}) s, "
+                    f"followed until delivered or the {self.limit:g} s drain limit")
         if self.deliveries is not None:
             return (f"the first {self.deliveries} passengers delivered at or after the {self.warmup:g} s "
                     "warm-up, in delivery order")
@@ -93,6 +141,8 @@ class EndKind(Enum):
     END_TIME = "end time reached"
     TIME_LIMIT = "time limit reached"
     DELIVERIES = "measured deliveries"
+    COHORT_SERVED = "cohort passengers delivered"
+    DRAIN_LIMIT = "drain limit reached"
     NO_MORE_EVENTS = "no more events"
     STEP_LIMIT = "step limit reached"
     INTERRUPTED = "interrupted"
@@ -108,7 +158,7 @@ class EndReason:
     """
 
     kind: EndKind
-    #: The measured deliveries reached (DELIVERIES), or so far of how many (NO_MORE_EVENTS).
+    #: The measured deliveries reached (DELIVERIES, COHORT_SERVED), or so far of how many (NO_MORE_EVENTS).
     count: int | None = None
     target: int | None = None
     #: Why the run was stopped (STOPPED): a wall-time limit, SIGTERM.
@@ -122,6 +172,8 @@ class EndReason:
     def __str__(self) -> str:
         if self.kind is EndKind.DELIVERIES:
             return f"{self.count} measured deliveries"
+        if self.kind is EndKind.COHORT_SERVED:
+            return f"all {self.count} cohort passengers delivered"
         if self.kind is EndKind.STOPPED:
             return f"stopped: {self.cause}"
         if self.kind is EndKind.NO_MORE_EVENTS and self.target is not None:
@@ -130,7 +182,9 @@ class EndReason:
 
     @staticmethod
     def at_limit(stop: StopRule) -> EndReason:
-        """The run reached the stop rule's end time, or its safety bound."""
+        """The run reached the stop rule's end time, its cohort's drain limit, or its safety bound."""
+        if stop.window is not None:
+            return EndReason(EndKind.DRAIN_LIMIT)
         return EndReason(EndKind.END_TIME if stop.end_time is not None else EndKind.TIME_LIMIT)
 
 
@@ -149,6 +203,8 @@ class RunResult:
     seed: int
     end_reason: EndReason
     end_time: float
+    #: The measured passengers: the first K delivered in delivery order, those delivered by the end
+    #: time in delivery order, or the cohort in id order (delivered or not).
     measured: tuple[int, ...]
     notes: tuple[str, ...] = ()
     wall_s: float = 0.0

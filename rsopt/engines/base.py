@@ -26,6 +26,12 @@ MAX_CAPACITY = 100
 MAX_RATE_PER_MIN = 600.0
 MAX_END_TIME_S = 7 * 86400.0
 MAX_DELIVERIES = 1_000_000
+#: The measures of a run (``RunOptions.measure``): a cohort of passengers requesting in a window after
+#: the warm-up, the same for every method of a seed, or the paper's first K deliveries (or the deliveries
+#: by the end time) of each method.
+MEASURES = ("cohort", "first-k")
+#: The cohort rule's default drain: how long after the window the run waits for the cohort at most.
+DEFAULT_DRAIN_S = 2 * 3600.0
 
 
 @dataclass(frozen=True)
@@ -43,6 +49,13 @@ class RunOptions:
     engine: str = "builtin"
     #: Settings of the engine by name (``--engine-option name=value``), for example the sumo engine's.
     engine_options: tuple[tuple[str, str], ...] = ()
+    #: ``"cohort"`` or ``"first-k"`` (:data:`MEASURES`); ``None``: the instance's own stop rule (first-k),
+    #: or the cohort when ``window_s`` or ``drain_s`` is given.
+    measure: str | None = None
+    #: The cohort's window in seconds after the warm-up (default: about the instance's K requests).
+    window_s: float | None = None
+    #: Seconds after the window the cohort rule waits for the cohort at most (default 2 h).
+    drain_s: float | None = None
 
     def __post_init__(self) -> None:
         # Messages name the field (``vehicles 0: ...``, InputError.param); the CLI says its flag instead.
@@ -92,11 +105,44 @@ class RunOptions:
         if not (math.isfinite(self.speed_factor_sigma) and self.speed_factor_sigma >= 0):
             raise InputError(f"speed_factor_sigma {self.speed_factor_sigma} is not a number >= 0",
                              param="speed_factor_sigma")
+        self._check_measure()
+
+    def _check_measure(self) -> None:
+        if self.measure is not None and self.measure not in MEASURES:
+            raise InputError(f"measure {self.measure!r} is not one of {', '.join(MEASURES)}", param="measure")
+        for name, value, lo in (("window_s", self.window_s, "> 0"), ("drain_s", self.drain_s, ">= 0")):
+            if value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise InputError(f"{name} {value!r} is not a number", param=name)
+            if not (math.isfinite(value) and (value > 0 if lo == "> 0" else value >= 0)):
+                raise InputError(f"{name} {value:g} is not a number of seconds {lo}", param=name)
+            if value > MAX_END_TIME_S:
+                raise InputError(f"{name} {value:g} s is more than {MAX_END_TIME_S:g} s (7 days)", param=name)
+            if self.measure == "first-k":
+                raise InputError(f"{name} {value:g} belongs to measure cohort, not to measure first-k",
+                                 param=name, mentions=("measure",))
+        if self.window_s is not None and (self.deliveries is not None or self.end_time_s is not None):
+            other = "deliveries" if self.deliveries is not None else "end_time_s"
+            raise InputError(f"window_s {self.window_s:g} and {other} both size the cohort window: give one",
+                             param="window_s", mentions=(other,))
+
+    @property
+    def cohort(self) -> bool:
+        """The run is measured on a cohort: ``measure="cohort"``, or a window or drain given without a measure."""
+        return self.measure == "cohort" or (
+            self.measure is None and (self.window_s is not None or self.drain_s is not None))
 
 
 def stop_rule(instance: InstanceLike, opts: RunOptions) -> StopRule:
-    """The instance's stop rule with the options' overrides (an explicit end time wins over deliveries)."""
+    """The instance's stop rule with the options' overrides (an explicit end time wins over deliveries).
+
+    With ``measure="cohort"`` the rule is a cohort window (:func:`cohort_window`) and a drain.
+    """
     warmup = instance.warmup_s if opts.warmup_s is None else opts.warmup_s
+    if opts.cohort:
+        drain = DEFAULT_DRAIN_S if opts.drain_s is None else opts.drain_s
+        return StopRule(warmup=warmup, window=cohort_window(instance, opts, warmup), drain=drain)
     if opts.warmup_s is None and opts.end_time_s is not None and warmup >= opts.end_time_s:
         # The instance's warm-up is not shortened behind the user's back: it changes what is measured.
         raise InputError(f"end_time_s {opts.end_time_s:g} s ends within {instance.name}'s {warmup:g} s warm-up: "
@@ -105,6 +151,25 @@ def stop_rule(instance: InstanceLike, opts: RunOptions) -> StopRule:
     if opts.end_time_s is not None or opts.deliveries is not None:
         return StopRule(end_time=opts.end_time_s, deliveries=opts.deliveries, warmup=warmup)
     return StopRule(end_time=instance.end_time_s, deliveries=instance.deliveries, warmup=warmup)
+
+
+def cohort_window(instance: InstanceLike, opts: RunOptions, warmup: float) -> float:
+    """The cohort's window in seconds: ``window_s`` if given, else one that holds about the K of the
+    first-k rule at the demand's rate (``60 K / rate``, K the deliveries given or the instance's);
+    for a rule without K (an end time, given or the instance's) the span from the warm-up to that end.
+    """
+    if opts.window_s is not None:
+        return float(opts.window_s)
+    end = opts.end_time_s if opts.end_time_s is not None else (
+        None if opts.deliveries is not None else instance.end_time_s)
+    k = opts.deliveries if opts.deliveries is not None else instance.deliveries
+    rate = opts.rate_per_min or instance.rate_per_min
+    if opts.end_time_s is None and k is not None and rate > 0:
+        return 60.0 * k / rate
+    if end is None or end <= warmup:
+        raise InputError(f"window_s: {instance.name} has no delivery target or end time after its {warmup:g} s "
+                         "warm-up to size a cohort window by: give window_s", param="window_s")
+    return float(end) - warmup
 
 
 class Engine(Protocol):
@@ -148,8 +213,11 @@ def load_engine(name: str) -> Engine:
 def demand_until(instance: InstanceLike, opts: RunOptions) -> float:
     """How far ahead demand is generated for the stop rule of ``opts``."""
     stop = stop_rule(instance, opts)
-    # Enough demand for the stop rule: up to the end time; for a delivery target, 4 h after the warm-up
-    # or three times the time the target takes to arrive at the demand's rate, whichever is longer.
+    # Enough demand for the stop rule: up to the end time, or the cohort's drain limit (the load keeps up
+    # after the window); for a delivery target, 4 h after the warm-up or three times the time the target
+    # takes to arrive at the demand's rate, whichever is longer.
+    if stop.cohort_rule:
+        return stop.limit
     if stop.end_time is not None:
         return stop.end_time
     rate = opts.rate_per_min or instance.rate_per_min
@@ -158,4 +226,5 @@ def demand_until(instance: InstanceLike, opts: RunOptions) -> float:
 
 
 
-__all__ = ["ENGINE_GROUP", "Engine", "RunOptions", "demand_until", "engine_names", "load_engine", "stop_rule"]
+__all__ = ["DEFAULT_DRAIN_S", "ENGINE_GROUP", "MEASURES", "Engine", "RunOptions", "cohort_window", "demand_until",
+           "engine_names", "load_engine", "stop_rule"]

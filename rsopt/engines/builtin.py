@@ -57,9 +57,9 @@ from rsopt.core.records import (
 )
 from rsopt.engines.base import RunOptions
 from rsopt.engines.contract import (
+    Tally,
     decision_row,
     decision_table,
-    measured_by_time,
     run_loop,
     short_note,
     validate_decision,
@@ -172,7 +172,8 @@ class Simulator:
         self.pas = [_Passenger(i) for i in range(len(self.requests))]
         self.rho = np.full(len(self.requests), np.nan)
         self.sigma = np.full(len(self.requests), np.nan)
-        self._measured: list[int] = []
+        self._tally = Tally(self.stop, self.requests)
+        self._measured = self._tally.delivered
         self._waiting: dict[int, PassengerView] = {}
         self._onboard: dict[int, PassengerView] = {}
         notes: list[str] = []
@@ -193,19 +194,19 @@ class Simulator:
         end_reason, stopped = run_loop(self._loop, lambda: self._now)
         notes += stopped
         notes += short_note(self.stop, len(self._measured), end_reason)
+        notes += self._tally.notes()
         if end_reason.kind is EndKind.NO_MORE_EVENTS and self.stop.end_time is not None:
             self._now = self.stop.end_time
         end_t = self._now
         for v in self.veh:
             pos, odo = self._position(v, end_t)
             self._log.append((end_t, "end", v.id, -1, pos.node, pos.edge, pos.offset, len(v.onboard), odo))
-        if self.stop.deliveries is None:
-            self._measured = measured_by_time(self.sigma, self.stop.warmup)
+        measured = self._tally.measured(self.sigma)
         events = pd.DataFrame(self._log, columns=EVENT_COLUMNS)
         return RunResult(
             events=events, decisions=decision_table(self._decisions), requests=self.requests, fleet=self.fleet,
             network=self.net, objective=self.objective, stop=self.stop, policy=self.policy.name, seed=self.seed,
-            end_reason=end_reason, end_time=end_t, measured=tuple(int(i) for i in self._measured),
+            end_reason=end_reason, end_time=end_t, measured=measured,
             notes=tuple(notes), wall_s=_time.perf_counter() - wall0,
         )
 
@@ -221,15 +222,13 @@ class Simulator:
                 raise InvariantError(f"time went backwards: {t} < {self._now}")
             self._now = t
             batch = self._process_batch(t)
-            if self.stop.deliveries is not None and len(self._measured) >= self.stop.deliveries:
-                return EndReason(EndKind.DELIVERIES, count=self.stop.deliveries)
+            if self._tally.reached():
+                return self._tally.reason()
             if batch:
                 self._decide(t, batch)
             if self.monitor is not None:
                 self.monitor(t, len(self._measured))
-        if len(self.requests) and self.stop.deliveries is not None:
-            return EndReason(EndKind.NO_MORE_EVENTS, count=len(self._measured), target=self.stop.deliveries)
-        return EndReason(EndKind.NO_MORE_EVENTS)
+        return self._tally.no_more_events(len(self.requests))
 
     def _process_batch(self, t: float) -> list[Event]:
         batch: list[Event] = []
@@ -238,7 +237,7 @@ class Simulator:
             ev = self._apply(t, payload)
             if ev is not None:
                 batch.append(ev)
-                if self.stop.deliveries is not None and len(self._measured) >= self.stop.deliveries:
+                if self._tally.reached():
                     break
         return batch
 
@@ -329,8 +328,7 @@ class Simulator:
             v.plan.remove(drop)
         self.pas[i].state = -3
         self.sigma[i] = t
-        if t >= self.stop.warmup and self.stop.deliveries is not None:
-            self._measured.append(i)
+        self._tally.dropoff(i, t)
         if at_target:
             self._settle(v, t, point)
         ev = self._log_event(t, EventKind.DROPOFF, v, i, point)

@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from rsopt.core.errors import PolicyError, RunStopped
-from rsopt.core.model import Decision, Plan, StateView, Stop, StopKind
+from rsopt.core.model import Decision, Plan, Requests, StateView, Stop, StopKind
 from rsopt.core.records import DECISION_COLUMNS, EndKind, EndReason, StopRule
 
 
@@ -132,6 +132,72 @@ def short_note(stop: StopRule, measured: int, reason: EndReason) -> list[str]:
     return []
 
 
+class Tally:
+    """The measured deliveries of a run as they happen, and the stop rule's test: one rule for both engines.
+
+    Under a delivery target, drop-offs at or after the warm-up count, in order; under a cohort rule
+    (:attr:`StopRule.window`), drop-offs of cohort passengers; under an end time, none (the sample is
+    taken at the end, :func:`measured_by_time`).
+    """
+
+    def __init__(self, stop: StopRule, requests: Requests) -> None:
+        self.stop = stop
+        self.cohort: tuple[int, ...] = stop.cohort(requests.time) if stop.cohort_rule else ()
+        self._members = frozenset(self.cohort)
+        self.delivered: list[int] = []
+
+    def dropoff(self, i: int, t: float) -> None:
+        """Passenger ``i`` was delivered at ``t``."""
+        if self.stop.cohort_rule:
+            if i in self._members:
+                self.delivered.append(i)
+        elif self.stop.deliveries is not None and t >= self.stop.warmup:
+            self.delivered.append(i)
+
+    @property
+    def target(self) -> int | None:
+        """The measured deliveries that end the run: the delivery target, the cohort's size, or none."""
+        return len(self.cohort) if self.stop.cohort_rule else self.stop.deliveries
+
+    def reached(self) -> bool:
+        """The stop rule's target is reached: the run ends now."""
+        target = self.target
+        return target is not None and len(self.delivered) >= target
+
+    def reason(self) -> EndReason:
+        """Why a run that reached its target ended."""
+        if self.stop.cohort_rule:
+            return EndReason(EndKind.COHORT_SERVED, count=len(self.cohort))
+        return EndReason(EndKind.DELIVERIES, count=self.stop.deliveries)
+
+    def no_more_events(self, n_requests: int) -> EndReason:
+        """Why a run ended when nothing more could happen (with the count reached of a target)."""
+        if n_requests and self.target is not None:
+            return EndReason(EndKind.NO_MORE_EVENTS, count=len(self.delivered), target=self.target)
+        return EndReason(EndKind.NO_MORE_EVENTS)
+
+    def measured(self, sigma: np.ndarray) -> tuple[int, ...]:
+        """The measured passengers at the end (``sigma``: drop-off times by id, NaN if not delivered)."""
+        if self.stop.cohort_rule:
+            return self.cohort
+        if self.stop.deliveries is not None:
+            return tuple(self.delivered[: self.stop.deliveries])
+        return tuple(measured_by_time(sigma, self.stop.warmup))
+
+    def notes(self) -> list[str]:
+        """The note of a cohort not all delivered, or empty; :func:`short_note` covers a delivery target."""
+        if not self.stop.cohort_rule:
+            return []
+        if not self.cohort:
+            return ["the cohort is empty: no request in the window "
+                    f"[{self.stop.warmup:g}, {self.stop.window_end:g}) s"]
+        left = len(self.cohort) - len(self.delivered)
+        if left > 0:
+            return [f"{left} of {len(self.cohort)} cohort passengers not delivered by the end: their times are "
+                    "censored at the end (the cohort figures are lower bounds)"]
+        return []
+
+
 def measured_by_time(sigma: np.ndarray, warmup: float) -> list[int]:
     """Passengers delivered at or after the warm-up, in delivery order (ties by id): an end-time rule's sample."""
     out = [int(i) for i in np.flatnonzero(np.isfinite(sigma)) if sigma[i] >= warmup]
@@ -139,5 +205,5 @@ def measured_by_time(sigma: np.ndarray, warmup: float) -> list[int]:
     return out
 
 
-__all__ = ["Checked", "decision_row", "decision_table", "measured_by_time", "run_loop", "short_note",
+__all__ = ["Checked", "Tally", "decision_row", "decision_table", "measured_by_time", "run_loop", "short_note",
            "validate_decision"]

@@ -67,6 +67,8 @@ def settings(quick: bool) -> dict[str, Setting]:
                                RunOptions(vehicles=38, rate_per_min=1000 / 72, deliveries=900, warmup_s=0.0),
                                "NYC midtown, 1000 requests in about 1.2 h (13.9/min), 38 vehicles, 900 delivered"),
     }
+    # The paper's rule: each method's first K deliveries after the warm-up (not the cohort of rsopt compare).
+    s = {k: replace(st, options=replace(st.options, measure="first-k")) for k, st in s.items()}
     if quick:  # shorter NYC runs; the descriptions say so
         for name, n in (("NYC-8", 30), ("NYC-28", 40), ("NYC-38", 40)):
             st = s[name]

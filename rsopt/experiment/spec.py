@@ -23,6 +23,7 @@ from rsopt.engines.base import RunOptions
 OPTION_FLAGS = {
     "vehicles": "--vehicles", "capacity": "--capacity", "rate_per_min": "--rate", "end_time_s": "--end-time",
     "deliveries": "--deliveries", "warmup_s": "--warmup", "speed_factor_sigma": "--speed-factor-sigma",
+    "measure": "--measure", "window_s": "--window", "drain_s": "--drain",
 }
 
 
@@ -75,7 +76,7 @@ class RunSpec:
         for k, v in self.options.engine_options:
             words += ["--engine-option", f"{k}={v}"]
         for flag, x in given_options(self.options):
-            words += [flag, f"{x:g}"]
+            words += [flag, _word(x)]
         if self.options.check:
             words.append("--check")
         return " ".join(words + ["--out", out])
@@ -85,7 +86,7 @@ class RunSpec:
                 "rerun": self.rerun_command()}
 
 
-def given_options(options: RunOptions) -> list[tuple[str, float]]:
+def given_options(options: RunOptions) -> list[tuple[str, float | str]]:
     """The run options that override the instance's settings, as (flag, value)."""
     out = []
     for name, flag in OPTION_FLAGS.items():
@@ -95,6 +96,10 @@ def given_options(options: RunOptions) -> list[tuple[str, float]]:
     return out
 
 
+def _word(value: float | str) -> str:
+    return value if isinstance(value, str) else f"{value:g}"
+
+
 def setting_name(instance: str, omega: float, options: RunOptions) -> str:
     """The name of a comparison: instance, engine and its options, ω, and the run options given."""
     parts = [instance]
@@ -102,7 +107,7 @@ def setting_name(instance: str, omega: float, options: RunOptions) -> str:
         parts.append(f"engine {options.engine}")
     parts += [f"{k}={v}" for k, v in options.engine_options]
     parts.append(f"omega {omega:g}")
-    parts += [f"{flag.lstrip('-')} {v:g}" for flag, v in given_options(options)]
+    parts += [f"{flag.lstrip('-')} {_word(v)}" for flag, v in given_options(options)]
     if options.check:
         parts.append("check")
     return ", ".join(parts)

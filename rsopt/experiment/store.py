@@ -29,13 +29,16 @@ from rsopt.experiment.spec import RunSpec
 RUN_COLUMNS = [
     "instance", "engine", "method", "variant", "seed", "omega", "vehicles", "capacity", "rate_per_min",
     "requests", "served", "measured", "mean_wait_min", "mean_travel_min", "p95_wait_min", "p95_travel_min",
-    "mean_detour", "occupancy", "weighted_sum", "waiting_at_end", "onboard_at_end", "empty_km", "total_km",
+    "mean_detour", "occupancy", "weighted_sum", "cohort_size", "cohort_unserved", "cohort_wait_min",
+    "cohort_travel_min", "cohort_weighted_sum", "waiting_at_end", "onboard_at_end", "empty_km", "total_km",
     "decisions", "fallbacks", "decision_ms_median", "decision_ms_p95", "decision_ms_max", "wall_s", "status",
     "end_reason", "setting", "key",
 ]
 #: Columns that hold wall-clock measurements; everything else is a function of the inputs and the seed.
 WALL_COLUMNS = ["decision_ms_median", "decision_ms_p95", "decision_ms_max", "wall_s"]
-FORMAT = 2  # of the run records (2: a checksum of the record itself); a record of another format is redone
+#: The format of the run records (2: a checksum of the record itself; 3: the cohort figures); a record
+#: of another format is redone.
+FORMAT = 3
 
 
 def run_record(spec: RunSpec, *, summary: dict[str, Any] | None, passengers: pd.DataFrame | None,
@@ -87,6 +90,11 @@ def _row(spec: RunSpec, s: dict[str, Any] | None, status: str | None, wall: floa
         decision_ms_median=s["wall"]["decision_median_ms"], decision_ms_p95=s["wall"]["decision_p95_ms"],
         decision_ms_max=s["wall"]["decision_max_ms"], end_reason=s["end_reason"],
     )
+    cohort = s.get("cohort")
+    if cohort is not None:  # empty under the other measures: they have no cohort
+        row.update(cohort_size=cohort["size"], cohort_unserved=cohort["unserved"],
+                   cohort_wait_min=cohort["wait_min"], cohort_travel_min=cohort["travel_min"],
+                   cohort_weighted_sum=cohort["weighted_sum"])
     row["status"] = status
     return row
 
@@ -103,7 +111,7 @@ def _status(s: dict[str, Any], reason: EndReason, stop: StopRule) -> str:
     short = short_note(stop, s["measured"], reason)
     if short:
         return short[0]
-    if s["WS"] is None:
+    if s["WS"] is None and not (s.get("cohort") or {}).get("size"):  # a cohort none of whom was delivered counts
         return "no measured passenger"
     return "ok"
 

@@ -63,12 +63,12 @@ from rsopt.core.model import (
     VehicleView,
 )
 from rsopt.core.network import Point, node_point
-from rsopt.core.records import EVENT_COLUMNS, EVENT_NAMES, EndKind, EndReason, Monitor, RunResult, StopRule
+from rsopt.core.records import EVENT_COLUMNS, EVENT_NAMES, EndReason, Monitor, RunResult, StopRule
 from rsopt.engines.contract import (
     Checked,
+    Tally,
     decision_row,
     decision_table,
-    measured_by_time,
     short_note,
     validate_decision,
 )
@@ -109,7 +109,8 @@ class CoSimulation:
         self.sigma = np.full(m, np.nan)
         self.waiting: dict[int, PassengerView] = {}
         self.riding: dict[int, PassengerView] = {}
-        self.measured: list[int] = []
+        self.tally = Tally(stop, requests)
+        self.measured = self.tally.delivered
         self.wake_at: float | None = None
         self.now = 0.0
         self.predicted: dict[tuple[StopKind, int], tuple[float, float]] = {}
@@ -279,8 +280,7 @@ class CoSimulation:
             self.plan[j].remove(Stop.drop(i))
         self._consume(j, i, StopKind.DROP)
         self._record_error(StopKind.DROP, i, t)
-        if t >= self.stop.warmup and self.stop.deliveries is not None:
-            self.measured.append(i)
+        self.tally.dropoff(i, t)
         self._row(t, EVENT_NAMES[EventKind.DROPOFF], j, i, self.requests.destination[i])
         return Event(t, EventKind.DROPOFF, j, i, self.requests.destination[i].node)
 
@@ -503,20 +503,17 @@ class CoSimulation:
         """Start SUMO with ``cmd`` (outputs in ``folder``), run to the stop rule, and return the result."""
         wall0 = _time.perf_counter()
         self.policy.start(RunSetup(self.net, self.fleet, self.objective.planning(), False, self.seed))
-        steps = run_steps(self.sim, cmd, folder, stepper=self, stop=self.stop, settings=self.settings,
-                          requests=self.requests, monitor=self.monitor)
+        steps = run_steps(self.sim, cmd, folder, stepper=self, stop=self.stop, tally=self.tally,
+                          settings=self.settings, requests=self.requests, monitor=self.monitor)
         self.now, self.teleports = steps.end_time, steps.teleports
-        if steps.end_reason.kind is EndKind.DELIVERIES:
-            del self.measured[self.stop.deliveries:]
-        notes = steps.notes + short_note(self.stop, len(self.measured), steps.end_reason)
+        notes = steps.notes + short_note(self.stop, len(self.measured), steps.end_reason) + self.tally.notes()
         return self._result(notes, steps.end_reason, wall0)
 
     def _result(self, notes: list[str], end_reason: EndReason, wall0: float) -> RunResult:
         end_t = self.now
         for j in range(len(self.fleet)):
             self._row(end_t, "end", j, -1, None)
-        if self.stop.deliveries is None:
-            self.measured = measured_by_time(self.sigma, self.stop.warmup)
+        measured = self.tally.measured(self.sigma)
         notes += self._robustness_notes()
         notes += prediction_notes(self.errors)
         events = pd.DataFrame(self.log, columns=EVENT_COLUMNS)
@@ -524,7 +521,7 @@ class CoSimulation:
         return RunResult(
             events=events, decisions=decision_table(self.decisions), requests=self.requests, fleet=self.fleet,
             network=self.net, objective=self.objective, stop=self.stop, policy=self.policy.name, seed=self.seed,
-            end_reason=end_reason, end_time=end_t, measured=tuple(int(i) for i in self.measured),
+            end_reason=end_reason, end_time=end_t, measured=measured,
             notes=tuple(notes), wall_s=_time.perf_counter() - wall0,
         )
 

@@ -94,7 +94,7 @@ def _run(
             fcd = Path(settings.fcd)
             fcd.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(sn.net_file, fcd.with_name(fcd.name.split(".")[0] + ".net.xml"))
-        limit = stop.end_time if stop.end_time is not None else stop.time_limit
+        limit = stop.limit
         sim = sumo_module(settings.gui)
         if algorithm is not None:
             cmd = sumo_command(sn, routes, folder, settings, seed=seed, end_s=limit + 10, algorithm=algorithm,

@@ -14,7 +14,7 @@ from typing import Any
 
 from rsopt.core.model import Fleet, Objective, Requests
 from rsopt.core.records import Monitor, RunResult, StopRule
-from rsopt.engines.contract import decision_table, short_note
+from rsopt.engines.contract import Tally, decision_table, short_note
 from rsopt.engines.sumo.network import SumoNetwork
 from rsopt.engines.sumo.settings import SumoSettings
 from rsopt.engines.sumo.steps import run_steps
@@ -24,13 +24,12 @@ from rsopt.engines.sumo.tripinfo import parse_tripinfo, peer_events
 class _PeerSteps:
     """Per step: who sits in which taxi, and the taxis' odometers (SUMO's dispatcher does the rest)."""
 
-    def __init__(self, sim: ModuleType, n: int, warmup: float) -> None:
-        self.sim, self.warmup = sim, warmup
+    def __init__(self, sim: ModuleType, n: int, tally: Tally) -> None:
+        self.sim, self.tally = sim, tally
         self.onboard: list[set[str]] = [set() for _ in range(n)]
         self.odo_at: dict[tuple[str, int], float] = {}
         self.odo_end = [0.0] * n
         self.joined = [math.nan] * n
-        self.delivered = 0
 
     def observe(self, t: float, present: set[str]) -> int:
         vehicle = self.sim.vehicle
@@ -47,10 +46,9 @@ class _PeerSteps:
                 self.odo_at[("pickup", int(pid[1:]))] = odo
             for pid in self.onboard[j] - now_in:
                 self.odo_at[("dropoff", int(pid[1:]))] = odo
-                if t >= self.warmup:
-                    self.delivered += 1
+                self.tally.dropoff(int(pid[1:]), t)
             self.onboard[j] = now_in
-        return self.delivered
+        return len(self.tally.delivered)
 
     def act(self, t: float) -> None:
         pass  # SUMO's dispatcher controls the taxis
@@ -66,16 +64,20 @@ def run_peer(
     read the taxis' odometers at pickups and drop-offs, for the distance metrics.
     """
     wall0 = _time.perf_counter()
-    seen = _PeerSteps(sim, len(fleet), stop.warmup)
-    steps = run_steps(sim, cmd, folder, stepper=seen, stop=stop, settings=settings, requests=requests,
-                      monitor=monitor)
+    tally = Tally(stop, requests)
+    seen = _PeerSteps(sim, len(fleet), tally)
+    steps = run_steps(sim, cmd, folder, stepper=seen, stop=stop, tally=tally, settings=settings,
+                      requests=requests, monitor=monitor)
     now, end_reason, notes = steps.end_time, steps.end_reason, list(steps.notes)
     table, _ = parse_tripinfo(folder / "tripinfo.xml")
     events = peer_events(table, requests, fleet, seen.joined, seen.odo_at, seen.odo_end, now)
     drops = events[(events["event"] == "dropoff") & (events["time"] >= stop.warmup)].sort_values(
         ["time", "passenger"], kind="mergesort")
     measured = [int(i) for i in drops["passenger"]]
-    if stop.deliveries is not None:
+    if stop.cohort_rule:
+        measured = list(tally.cohort)
+        notes += tally.notes()
+    elif stop.deliveries is not None:
         notes += short_note(stop, len(measured), end_reason)
         measured = measured[: stop.deliveries]
     notes.append(f"sumo: SUMO's own {policy.sumo_algorithm} dispatcher, period {policy.dispatch_period_s:g} s; "

@@ -2,7 +2,8 @@
 
 Both kinds of run, the co-simulation (:mod:`rsopt.engines.sumo.cosim`) and SUMO's own dispatchers
 (:mod:`rsopt.engines.sumo.peers`), step SUMO through :func:`run_steps`, so that the stop rule (the
-time limit, the delivery target, "no more events", the step limit) is applied in one place.
+time limit, the delivery target or the cohort, "no more events", the step limit) is applied in one place:
+the target's test is the built-in engine's (:class:`~rsopt.engines.contract.Tally`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Protocol
 
 from rsopt.core.model import Requests, round_time
 from rsopt.core.records import EndKind, EndReason, Monitor, StopRule
-from rsopt.engines.contract import run_loop
+from rsopt.engines.contract import Tally, run_loop
 from rsopt.engines.sumo.session import close_sumo, in_simulation, start_sumo
 from rsopt.engines.sumo.settings import SumoSettings
 
@@ -24,7 +25,8 @@ class Stepper(Protocol):
     """What a run does at each SUMO step."""
 
     def observe(self, t: float, present: set[str]) -> int:
-        """Read what happened in the step that ended at ``t``; return the measured deliveries so far.
+        """Read what happened in the step that ended at ``t`` (drop-offs told to the run's :class:`Tally`);
+        return the measured deliveries so far.
 
         ``present`` holds the vehicles departed and not arrived.
         """
@@ -58,13 +60,14 @@ class Steps:
 
 
 def run_steps(
-    sim: ModuleType, cmd: list[str], folder: Path, *, stepper: Stepper, stop: StopRule, settings: SumoSettings,
-    requests: Requests, monitor: Monitor | None,
+    sim: ModuleType, cmd: list[str], folder: Path, *, stepper: Stepper, stop: StopRule, tally: Tally,
+    settings: SumoSettings, requests: Requests, monitor: Monitor | None,
 ) -> Steps:
     """Start SUMO with ``cmd``, step it until the stop rule ends the run, and close it (also on an error).
 
     Each step: SUMO steps; a step past the time limit ends the run unobserved; ``stepper.observe``;
-    the delivery target; ``stepper.act``; the monitor; "no more events" (every person delivered or
+    the delivery target or the cohort (``tally``, which the stepper tells of the drop-offs); ``stepper.act``;
+    the monitor; "no more events" (every person delivered or
     gone from SUMO after the last request). ``settings.max_steps`` (by default the time limit's steps)
     bounds the loop.
     """
@@ -85,8 +88,8 @@ def run_steps(
             teleports += int(sim.simulation.getStartingTeleportNumber())
             present = in_simulation(sim, present)
             delivered = stepper.observe(t, present)
-            if stop.deliveries is not None and delivered >= stop.deliveries:
-                return EndReason(EndKind.DELIVERIES, count=stop.deliveries)
+            if tally.reached():
+                return tally.reason()
             stepper.act(t)
             if monitor is not None:
                 monitor(t, delivered)
