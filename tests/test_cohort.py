@@ -94,6 +94,18 @@ def test_default_window_holds_about_k_requests() -> None:
     assert stop_rule(inst, RunOptions(measure="first-k")) == stop_rule(inst, RunOptions())
 
 
+def test_default_options_keep_the_run_keys() -> None:
+    """A spec without a measure lists no cohort option in its identity: the keys of earlier sweeps stay."""
+    from rsopt.core.methods import variant
+    from rsopt.experiment.spec import RunSpec
+
+    spec = RunSpec("grid-11", variant("gh"), 1, 0.5, RunOptions(deliveries=6, warmup_s=300.0))
+    assert spec.identity()["options"] == {"deliveries": 6, "warmup_s": 300.0}
+    cohort = RunSpec("grid-11", variant("gh"), 1, 0.5, RunOptions(measure="cohort", window_s=60.0))
+    assert cohort.identity()["options"] == {"measure": "cohort", "window_s": 60.0} and cohort.key != spec.key
+    assert cohort.rerun_command().endswith("--measure cohort --window 60 --out DIR")
+
+
 # ------------------------------------------------------------------------------------------ by hand
 def test_cohort_served_ends_the_run_by_hand() -> None:
     """The cohort {p1, p2} of the window [5, 45) s is served at t=80: the run ends then, measuring both."""
@@ -201,8 +213,7 @@ def test_compare_defaults_to_the_cohort_and_first_k_keeps_todays_rows(tmp_path: 
     direct = run(get_instance("grid-11"), "gh", seed=1, objective=Objective(),
                  opts=RunOptions(deliveries=6, warmup_s=300.0))
     assert old.loc[old["method"] == "gh", "weighted_sum"].iloc[0] == pytest.approx(summarize(direct)["WS"])
-    rerun = old["setting"].iloc[0]
-    assert "measure first-k" in rerun
+    assert "measure first-k" in old["setting"].iloc[0]
 
 
 def test_run_measure_cohort_flag_prints_the_cohort(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -216,3 +227,16 @@ def test_run_measure_cohort_flag_prints_the_cohort(tmp_path: Path, capsys: pytes
     assert main(["run", "--instance", "grid-11", "--method", "nearest", "--measure", "first-k", "--window", "60",
                  "--out", str(tmp_path / "x")]) == 2
     assert "--window 60 belongs to --measure cohort, not to --measure first-k" in capsys.readouterr().err
+
+
+def test_toml_options_take_the_cohort_keys(tmp_path: Path) -> None:
+    """An experiment file's [options] take measure, window_s and drain_s; without a measure compare uses the cohort."""
+    cfg = tmp_path / "e.toml"
+    cfg.write_text('instances = ["grid-11"]\nseeds = [1]\n[options]\nwarmup_s = 300.0\nwindow_s = 120.0\n'
+                   'drain_s = 3600.0\n[[methods]]\nmethod = "nearest"\n')
+    assert main(["compare", "--config", str(cfg), "--workers", "1", "--quiet", "--out", str(tmp_path / "c")]) == 0
+    runs = pd.read_csv(tmp_path / "c" / "runs.csv")
+    assert runs["setting"].iloc[0] == "grid-11, omega 0.5, warmup 300, measure cohort, window 120, drain 3600"
+    assert runs["cohort_size"].iloc[0] > 0 and runs["cohort_unserved"].iloc[0] == 0
+    record = next((tmp_path / "c" / "runs").glob("*.json")).read_text()
+    assert "--measure cohort --window 120 --drain 3600" in record  # the rerun command carries them

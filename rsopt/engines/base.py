@@ -140,14 +140,14 @@ def stop_rule(instance: InstanceLike, opts: RunOptions) -> StopRule:
     With ``measure="cohort"`` the rule is a cohort window (:func:`cohort_window`) and a drain.
     """
     warmup = instance.warmup_s if opts.warmup_s is None else opts.warmup_s
-    if opts.cohort:
-        drain = DEFAULT_DRAIN_S if opts.drain_s is None else opts.drain_s
-        return StopRule(warmup=warmup, window=cohort_window(instance, opts, warmup), drain=drain)
     if opts.warmup_s is None and opts.end_time_s is not None and warmup >= opts.end_time_s:
         # The instance's warm-up is not shortened behind the user's back: it changes what is measured.
         raise InputError(f"end_time_s {opts.end_time_s:g} s ends within {instance.name}'s {warmup:g} s warm-up: "
                          f"use a later end_time_s or also pass warmup_s (e.g. warmup_s 0)",
                          param="end_time_s", mentions=("end_time_s", "warmup_s"))
+    if opts.cohort:
+        drain = DEFAULT_DRAIN_S if opts.drain_s is None else opts.drain_s
+        return StopRule(warmup=warmup, window=cohort_window(instance, opts, warmup), drain=drain)
     if opts.end_time_s is not None or opts.deliveries is not None:
         return StopRule(end_time=opts.end_time_s, deliveries=opts.deliveries, warmup=warmup)
     return StopRule(end_time=instance.end_time_s, deliveries=instance.deliveries, warmup=warmup)
