@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -224,6 +225,10 @@ def test_run_measure_cohort_flag_prints_the_cohort(tmp_path: Path, capsys: pytes
     out = capsys.readouterr()
     assert "cohort passengers delivered" in out.out and "cohort " in out.out
     assert "measure the cohort requesting in [1200, 1320) s" in out.err
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["parameters"]["stop"] == {"end_time_s": None, "deliveries": None, "warmup_s": 1200.0,
+                                             "window_s": 120.0, "drain_s": 3600.0}
+    assert summary["cohort"]["size"] == summary["measured"] and summary["end_reason"].startswith("all ")
     assert main(["run", "--instance", "grid-11", "--method", "nearest", "--measure", "first-k", "--window", "60",
                  "--out", str(tmp_path / "x")]) == 2
     assert "--window 60 belongs to --measure cohort, not to --measure first-k" in capsys.readouterr().err
