@@ -160,12 +160,13 @@ def cohort_window(instance: InstanceLike, opts: RunOptions, warmup: float) -> fl
     """
     if opts.window_s is not None:
         return float(opts.window_s)
-    end = opts.end_time_s if opts.end_time_s is not None else (
-        None if opts.deliveries is not None else instance.end_time_s)
-    k = opts.deliveries if opts.deliveries is not None else instance.deliveries
-    rate = opts.rate_per_min or instance.rate_per_min
-    if opts.end_time_s is None and k is not None and rate > 0:
-        return 60.0 * k / rate
+    end = opts.end_time_s
+    if end is None:
+        k = opts.deliveries if opts.deliveries is not None else instance.deliveries
+        rate = opts.rate_per_min or instance.rate_per_min
+        if k is not None and rate > 0:
+            return 60.0 * k / rate
+        end = instance.end_time_s
     if end is None or end <= warmup:
         raise InputError(f"window_s: {instance.name} has no delivery target or end time after its {warmup:g} s "
                          "warm-up to size a cohort window by: give window_s", param="window_s")

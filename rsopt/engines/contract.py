@@ -181,7 +181,7 @@ class Tally:
         if self.stop.cohort_rule:
             return self.cohort
         if self.stop.deliveries is not None:
-            return tuple(self.delivered[: self.stop.deliveries])
+            return tuple(int(i) for i in self.delivered[: self.stop.deliveries])
         return tuple(measured_by_time(sigma, self.stop.warmup))
 
     def notes(self) -> list[str]:
