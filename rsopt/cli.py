@@ -363,7 +363,7 @@ def _sweep(exp: Experiment, args: argparse.Namespace, *, scheduler: str | None =
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from rsopt.experiment.sweep import console_table
+    from rsopt.experiment.sweep import comparison_metric, console_table
 
     exp = _experiment_from_args(args)
     if not args.out.strip():
@@ -372,7 +372,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         print(f"rsopt: {line}", file=sys.stderr)
     runs, code = _sweep(exp, args, scheduler=args.scheduler)
     if len(runs):
-        print(console_table(runs, exp.baseline))
+        print(console_table(runs, exp.baseline, comparison_metric(exp.specs())))
     print(f"wrote {Path(args.out) / 'report.md'}, runs.csv, passengers.csv, figures/")
     if code:
         print(f"rsopt: stopped; {int(runs['status'].notna().sum())} finished runs kept: add --resume to finish",

@@ -201,17 +201,27 @@ def preface_from_json(doc: Mapping[str, Any] | None) -> Preface | str | None:
     return str(doc.get("text", ""))
 
 
+def comparison_metric(specs: Sequence[RunSpec]) -> str:
+    """The run-table column a sweep's methods are compared on: the cohort's WS when every run measures a
+    cohort (the same passengers for every method), else the paper's WS of each method's own sample."""
+    if specs and all(s.options.measure == "cohort" for s in specs):
+        return "cohort_weighted_sum"
+    return DEFAULT_METRIC
+
+
 def write_results(
     done: SweepRun, *, command: str = "rsopt compare", figures: bool = True,
-    preface: Preface | Callable[[pd.DataFrame], str] | None = None, metric: str = DEFAULT_METRIC,
+    preface: Preface | Callable[[pd.DataFrame], str] | None = None, metric: str | None = None,
 ) -> pd.DataFrame:
     """Write the tables, report and figures of ``done`` (a partial report when it was stopped); return runs.
 
     ``preface``: a :class:`Preface`, or a function of the run table giving text (kept as text in
     ``sweep.json``). The report is written by :func:`write_report` from what ``sweep.json`` then
-    holds, as :func:`report_folder` writes it again.
+    holds, as :func:`report_folder` writes it again. ``metric``: the run-table column of the paired
+    comparisons (default: :func:`comparison_metric` of the sweep).
     """
     out = done.store.out
+    metric = metric or comparison_metric(done.specs)
     try:
         runs, passengers = write_tables(done.store, done.finished)
         if len(runs):
