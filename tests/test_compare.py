@@ -298,8 +298,9 @@ def _cli(*args: str, **kw: object) -> subprocess.Popen[str]:
     return rsopt_process(*args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
+# The paper's first-k rule: these runs are about signals, and its runs are the short ones.
 SLOW_ARGS = ["compare", "--instance", "grid-11", "--methods", "gh,rhc", "--seeds", "1-4", "--deliveries", "25",
-             "--warmup", "300", "--workers", "1"]
+             "--warmup", "300", "--workers", "1", "--measure", "first-k"]
 
 
 def _wait_for_records(runs: Path, n: int, proc: subprocess.Popen[str], limit: float = 120.0) -> None:

@@ -80,7 +80,7 @@ def test_compare_on_own_files_matches_rsopt_run(workers: int, tmp_path: Path,
     runs = pd.read_csv(out / "runs.csv")
     assert len(runs) == 4 and set(runs["status"]) == {"ok"}
     assert set(runs["instance"]) == {"custom:midtown"}
-    assert set(runs["setting"]) == {"custom:midtown, omega 0.5, rate 4, end-time 600, warmup 0"}
+    assert set(runs["setting"]) == {"custom:midtown, omega 0.5, rate 4, end-time 600, warmup 0, measure cohort"}
     for k, rec in enumerate(_records(out)):
         row = rec["row"]
         assert rec["spec"]["rerun"].startswith(f"rsopt run --network {MIDTOWN} --trips {trips} ")
@@ -201,7 +201,7 @@ method = "gh"
     out = tmp_path / "cmp"
     assert main(["compare", "--config", "study/e.toml", "--workers", "1", "--quiet", "--out", str(out)]) == 0
     runs = pd.read_csv(out / "runs.csv").set_index("instance")
-    setting = "lower-midtown, omega 0.5, vehicles 5, rate 4, end-time 600, warmup 0"
+    setting = "lower-midtown, omega 0.5, vehicles 5, rate 4, end-time 600, warmup 0, measure cohort"
     assert runs.loc["lower-midtown", "setting"] == setting
     assert runs.loc["lower-midtown", "vehicles"] == 5 and runs.loc["custom:midtown", "vehicles"] == 8
     assert runs.loc["custom:midtown", "rate_per_min"] == 2

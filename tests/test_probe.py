@@ -372,7 +372,8 @@ def test_ctrl_c_while_rsopt_loads_is_one_line(tmp_path: Path) -> None:
     _, err = proc.communicate(timeout=60)
     if proc.returncode == 0:
         pytest.skip("the command finished before the signal came")
-    assert proc.returncode == 130 and err.strip() == "rsopt: interrupted", err
+    # 130, or killed by the SIGINT Python sends itself on the way out: a shell shows 130 for both.
+    assert proc.returncode in (130, -signal.SIGINT) and err.strip() == "rsopt: interrupted", err
 
 
 def test_a_signal_while_the_tables_are_written_waits_for_them(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,

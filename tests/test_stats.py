@@ -260,7 +260,8 @@ def test_report_again_is_byte_for_byte(tmp_path: Path, capsys: pytest.CaptureFix
     printed = capsys.readouterr().out
     assert (out / "report.md").read_bytes() == first
     assert sorted(f.name for f in (out / "figures").iterdir()) == [
-        "grid-11-omega-0.5-end-time-900-warmup-300-ratios.png", "grid-11-omega-0.5-end-time-900-warmup-300-times.png"]
+        "grid-11-omega-0.5-end-time-900-warmup-300-measure-cohort-ratios.png",
+        "grid-11-omega-0.5-end-time-900-warmup-300-measure-cohort-times.png"]
     assert "1 (reference)" in printed and "wrote" in printed
     text = first.decode()
     assert re.search(r"\| nearest \| 2 \| [\d.]+ \| \[[\d.]+, [\d.]+\] \| \[[\d.]+, [\d.]+\] \|", text)
