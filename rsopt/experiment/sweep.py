@@ -343,7 +343,7 @@ def sweep(
     experiment: Experiment, out: Path, *, workers: int | None = None, scheduler: str | None = None,
     resume: bool = False, force: bool = False, command: str = "rsopt compare", progress: bool = True,
     figures: bool = True, preface: Preface | Callable[[pd.DataFrame], str] | None = None, alarm: bool = False,
-    metric: str = DEFAULT_METRIC,
+    metric: str | None = None,
 ) -> tuple[pd.DataFrame, bool]:
     """Run ``experiment`` into ``out`` and write its tables, report and figures.
 

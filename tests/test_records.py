@@ -1,0 +1,43 @@
+"""The comparisons the docs quote are committed with their records, and their reports come back from them.
+
+Every folder under ``docs/records/`` is a sweep folder (``sweep.json``, ``runs/``, the tables and the
+report) as ``rsopt compare`` wrote it; nothing is run here.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from rsopt.experiment.sweep import report_folder
+
+RECORDS = Path(__file__).resolve().parents[1] / "docs" / "records"
+FOLDERS = sorted(p.parent for p in RECORDS.glob("*/sweep.json"))
+
+
+@pytest.mark.parametrize("folder", FOLDERS, ids=[f.name for f in FOLDERS])
+def test_the_report_comes_back_from_the_records(folder: Path, tmp_path: Path) -> None:
+    """`rsopt report` on a copy of the committed folder writes its committed report.md byte for byte."""
+    copy = tmp_path / folder.name
+    shutil.copytree(folder, copy)
+    (copy / "report.md").unlink()
+    report_folder(copy)
+    assert (copy / "report.md").read_bytes() == (folder / "report.md").read_bytes()
+
+
+@pytest.mark.parametrize("folder", FOLDERS, ids=[f.name for f in FOLDERS])
+def test_every_method_of_a_seed_has_the_same_cohort(folder: Path) -> None:
+    """Under the cohort rule the measured passengers of every method of a setting and seed are the same ids."""
+    runs = pd.read_csv(folder / "runs.csv")
+    if not runs["setting"].str.contains("measure cohort").all():
+        pytest.skip("not a cohort sweep")
+    assert (runs["status"] == "ok").all()
+    passengers = pd.read_csv(folder / "passengers.csv")
+    measured = passengers[passengers["measured"]]
+    for (_, _), group in measured.groupby(["setting", "seed"]):
+        ids = {v: tuple(sorted(g["passenger"])) for v, g in group.groupby("variant")}
+        assert len(set(ids.values())) == 1, ids
+        assert len(ids) == runs["variant"].nunique()
