@@ -33,7 +33,7 @@ from rsopt.core.methods import method_names
 from rsopt.core.model import Objective
 from rsopt.core.records import EndKind, EndReason
 from rsopt.engines.base import MEASURES, RunOptions
-from rsopt.experiment.spec import OPTION_FLAGS, Experiment, InstanceRef
+from rsopt.experiment.spec import OPTION_FLAGS, Experiment, InstanceRef, check_baseline
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -262,7 +262,6 @@ def _settings_line(instance: Any, opts: Any, stop: Any, args: argparse.Namespace
 def _experiment_from_args(args: argparse.Namespace) -> Experiment:
     from rsopt.core.methods import parse_variants
     from rsopt.experiment.spec import parse_floats, parse_seeds, user_instance
-    from rsopt.experiment.sweep import check_baseline
     from rsopt.experiment.toml import load_experiment
 
     given = [f"--{k.replace('_', '-')}" for k in ("instance", "network", "trips", "methods", "seeds")
@@ -319,14 +318,13 @@ def _user_instance_lines(exp: Experiment, args: argparse.Namespace) -> list[str]
     """
     from rsopt.experiment.spec import resolve_instance
     from rsopt.experiment.store import SweepStore
-    from rsopt.experiment.sweep import check_experiment
+    from rsopt.experiment.sweep import check_experiment, check_workers
 
     refs = [i for i in exp.instances if isinstance(i, InstanceRef) and i.user]
     if not refs:
         return []
     check_experiment(exp, exp.specs())
-    if args.workers is not None and args.workers < 1:
-        raise InputError(f"--workers {args.workers} is not >= 1")
+    check_workers(args.workers)
     SweepStore(Path(args.out)).check(resume=args.resume, force=args.force)
     lines = []
     for ref in refs:

@@ -108,7 +108,7 @@ PROBE: list[tuple[str, list[str], str]] = [
     ("toml-huge-grid", [*TOML, "{toml_huge_grid}"], "hold 1,000,000 variants"),
     ("toml-no-instances", [*TOML, "{toml_no_instances}"], "'instances' is empty"),
     ("compare-unknown-baseline", [*COMPARE, "--baseline", "gh-paper"], "--baseline 'gh-paper' is not a variant"),
-    ("toml-unknown-baseline", [*TOML, "{toml_baseline}"], "'baseline' 'gh-paper' is not a variant"),
+    ("toml-unknown-baseline", [*TOML, "{toml_baseline}"], "base.toml: baseline 'gh-paper' is not a variant"),
     # probe 15: engine options the engine does not have
     ("builtin-engine-option", [*GRID, "--engine-option", "step_s=abc"], "the builtin engine has no settings"),
     ("compare-builtin-engine-option", [*COMPARE, "--engine-option", "step_s=1"], "the builtin engine has no settings"),

@@ -330,6 +330,13 @@ def parse_floats(text: str | Sequence[float] | float, *, name: str, lo: float, h
     return out
 
 
+def check_baseline(baseline: str, variants: Sequence[str]) -> None:
+    """Refuse a reference variant that was asked for and is not in the sweep (its ratios would be missing)."""
+    if baseline not in variants:
+        raise InputError(f"baseline {baseline!r} is not a variant of the sweep (one of: {', '.join(variants)}; "
+                         "'' for none)", param="baseline")
+
+
 def build_specs(
     instances: Sequence[str | InstanceRef], variants: Sequence[Variant], seeds: Sequence[int],
     omegas: Sequence[float], options: RunOptions,

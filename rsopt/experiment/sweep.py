@@ -117,9 +117,7 @@ def run_experiment(
     """
     specs = experiment.specs()
     check_experiment(experiment, specs)
-    workers = default_workers() if workers is None else workers
-    if workers < 1:
-        raise InputError(f"workers {workers} is not >= 1", param="workers")
+    workers = check_workers(workers)
     store = SweepStore(out)
     store.check(resume=resume, force=force)
     # The cluster is reached before the folder is touched: an unreachable one leaves the disk as it was.
@@ -145,11 +143,12 @@ def run_experiment(
     return SweepRun(experiment, store, tuple(specs), records, stopped)
 
 
-def check_baseline(baseline: str, variants: Sequence[str]) -> None:
-    """Refuse a reference variant that was asked for and is not in the sweep (its ratios would be missing)."""
-    if baseline not in variants:
-        raise InputError(f"baseline {baseline!r} is not a variant of the sweep (one of: {', '.join(variants)}; "
-                         "'' for none)", param="baseline")
+def check_workers(workers: int | None) -> int:
+    """The number of local worker processes: the cores by default; fewer than one is refused."""
+    workers = default_workers() if workers is None else workers
+    if workers < 1:
+        raise InputError(f"workers {workers} is not >= 1", param="workers")
+    return workers
 
 
 def check_experiment(experiment: Experiment, specs: Sequence[RunSpec]) -> None:
@@ -157,7 +156,8 @@ def check_experiment(experiment: Experiment, specs: Sequence[RunSpec]) -> None:
 
     The engines and their options, each instance's stop rule under the sweep's options, the seeds and
     the wall-time limit: a mistake in any of them is one line now rather than a sweep of error rows.
-    (A reference variant that was asked for is checked by :func:`check_baseline` where it is given.)
+    (A reference variant that was asked for is checked by :func:`~rsopt.experiment.spec.check_baseline` where it
+    is given.)
     """
     if not specs:
         raise InputError("the sweep has no runs (no instance, variant, seed or omega)")

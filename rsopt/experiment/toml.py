@@ -26,6 +26,7 @@ from rsopt.experiment.spec import (
     OPTION_FLAGS,
     Experiment,
     InstanceRef,
+    check_baseline,
     parse_floats,
     parse_seeds,
     user_instance,
@@ -109,10 +110,11 @@ def load_experiment(path: str | Path) -> Experiment:
     baseline = doc.get("baseline", "gh")
     if baseline is not None and not isinstance(baseline, str):
         raise InputError(f"{where}: 'baseline' is not a variant label")
-    labels = [v.label for v in variants]
-    if "baseline" in doc and baseline and baseline not in labels:  # asked for: it must be one of them
-        raise InputError(f"{where}: 'baseline' {baseline!r} is not a variant of the sweep (one of: "
-                         f"{', '.join(labels)}; '' for none)")
+    if "baseline" in doc and baseline:  # asked for: it must be one of the variants
+        try:
+            check_baseline(baseline, [v.label for v in variants])
+        except InputError as exc:
+            raise InputError(f"{where}: {exc}") from None
     try:
         seeds = parse_seeds(doc["seeds"])
         omegas = parse_floats(doc.get("omega", 0.5), name="omega", lo=0.0, hi=1.0)
