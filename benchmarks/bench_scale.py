@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rsopt.experiment.runner import source_commit
+
 #: name -> (instance, vehicles, requests per minute).
 CASES = {
     "mid-38": ("nyc-midtown-1000", 38, 5000 / 60 * 38 / 1000),
@@ -72,7 +74,7 @@ def run_one(case: str, method: str, reference: bool, sim_s: float, warmup_s: flo
         "p50_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)), "max_ms": float(ms.max()),
         "wall_s": wall, "wall_per_sim_h_s": wall * 3600.0 / end,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        "passengers_sha1": hashlib.sha1(table.encode()).hexdigest(),
+        "passengers_sha1": hashlib.sha1(table.encode()).hexdigest(), "commit": source_commit(),
     }
 
 

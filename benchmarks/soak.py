@@ -5,24 +5,28 @@ one simulated hour of the 38-vehicle instance takes minutes per method. Each met
 instance's 1,200 s warm-up plus the given simulated duration, with ``check=True`` (the simulator raises
 :class:`~rsopt.engines.builtin.InvariantError` at the first broken invariant, which is counted here and ends
 that method's run). Prints one line per method: events processed, decisions, solver fallbacks,
-invariant violations (must be 0), wall time, and peak memory (the process's maximum resident set, and
-with ``--tracemalloc`` the peak of Python allocations during the run). Exit code 1 on any violation.
+invariant violations (must be 0), wall time, and peak memory (the maximum resident set of the fresh process
+the method ran in, and
+with ``--tracemalloc`` the peak of Python allocations during the run), and the commit it ran on. Exit
+code 1 on any violation.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import resource
 import sys
 import time
 import tracemalloc
+from concurrent.futures import ProcessPoolExecutor
 
 import instances
 from rsopt.core.metrics import passenger_table, summarize
 from rsopt.core.model import Objective
 from rsopt.core.records import InvariantError
 from rsopt.engines.base import RunOptions
-from rsopt.experiment.runner import run
+from rsopt.experiment.runner import run, source_commit
 
 
 def soak(method: str, *, duration_s: float, seed: int, warmup_s: float | None, trace: bool) -> dict[str, object]:
@@ -45,7 +49,8 @@ def soak(method: str, *, duration_s: float, seed: int, warmup_s: float | None, t
         tracemalloc.stop()
     return {"method": method, "simulated_s": duration_s, "events": events, "decisions": decisions,
             "fallbacks": fallbacks, "violations": violations, "end": end, "wall_s": wall,
-            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "peak_traced_mib": traced}
+            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "peak_traced_mib": traced,
+            "commit": source_commit()}
 
 
 def main() -> int:
@@ -61,12 +66,15 @@ def main() -> int:
     instances.get("nyc-midtown")
     bad = 0
     for method in args.methods.split(","):
-        r = soak(method.strip(), duration_s=args.hours * 3600.0, seed=args.seed, warmup_s=args.warmup,
-                 trace=args.tracemalloc)
+        # each method in a fresh process: the peak RSS is the process's own, not a previous method's
+        with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            r = pool.submit(soak, method.strip(), duration_s=args.hours * 3600.0, seed=args.seed,
+                            warmup_s=args.warmup, trace=args.tracemalloc).result()
         traced = f", traced peak {r['peak_traced_mib']:.1f} MiB" if r["peak_traced_mib"] is not None else ""
         print(f"{r['method']}: {r['simulated_s']:g} simulated s after the warm-up, {r['events']} events, "
               f"{r['decisions']} decisions, {r['fallbacks']} fallbacks, {r['violations']} invariant violations "
-              f"({r['end']}); wall {r['wall_s']:.1f} s, peak RSS {r['peak_rss_mib']:.0f} MiB{traced}", flush=True)
+              f"({r['end']}); wall {r['wall_s']:.1f} s, peak RSS {r['peak_rss_mib']:.0f} MiB{traced}; "
+              f"commit {r['commit']}", flush=True)
         bad += int(r["violations"])  # type: ignore[call-overload]
     return 1 if bad else 0
 

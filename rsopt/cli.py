@@ -394,6 +394,25 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_quote(args: argparse.Namespace) -> int:
+    from rsopt.experiment.quote import check, quotes, write
+
+    files = [Path(f) for f in args.files]
+    for f in files:
+        if not f.is_file():
+            raise InputError(f"{str(f)!r} is not a file")
+    n = sum(len(quotes(f)) for f in files)
+    if args.write:
+        changed = write(files)
+        print(f"{n} quotes in {len(files)} files; rewrote {len(changed)}: {', '.join(map(str, changed)) or 'none'}")
+        return 0
+    stale = check(files)
+    for line in stale:
+        print(line)
+    print(f"{n} quotes in {len(files)} files, {len(stale)} differ from their records")
+    return 1 if stale else 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from rsopt.experiment.sweep import console_table, report_folder
 
@@ -406,6 +425,10 @@ def cmd_report(args: argparse.Namespace) -> int:
         raise InputError(str(exc).removeprefix("out ")) from None
     print(console_table(done.runs, done.baseline, done.metric))
     print(f"wrote {folder / 'report.md'} and its figures again from {folder / 'runs'}")
+    if args.pack:
+        from rsopt.experiment.store import pack
+
+        print(f"gzipped the passengers of {pack(folder)} files (runs/*.passengers.csv, passengers.csv)")
     return 0
 
 
@@ -553,7 +576,18 @@ def build_parser() -> argparse.ArgumentParser:
                        "without running anything: byte for byte the report the sweep wrote, with the statistics "
                        "of this version of rsopt.")
     p.add_argument("dir", metavar="DIR", help="the folder of the comparison (its --out)")
+    p.add_argument("--pack", action="store_true",
+                   help="then gzip the passengers files, for a folder kept in a repository (still readable)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("quote", help="check (or rewrite) the numbers Markdown files quote from sweep records",
+                       description="Every '<!-- rsopt quote KIND FOLDER ... -->TEXT<!-- rsopt end -->' of the files "
+                       "is regenerated from the records of the sweep folders it names (relative to the file): "
+                       "without --write, each quote whose TEXT differs is one line and the exit status is 1; "
+                       "with --write, the TEXTs are rewritten. Kinds: rsopt/experiment/quote.py.")
+    p.add_argument("files", metavar="FILE", nargs="+", help="Markdown files")
+    p.add_argument("--write", action="store_true", help="rewrite the quotes from their records")
+    p.set_defaults(func=cmd_quote)
 
     register_check_method(sub)
     for ep in sorted(entry_points(group="rsopt.commands"), key=lambda e: e.name):

@@ -35,7 +35,8 @@ def test_every_method_of_a_seed_has_the_same_cohort(folder: Path) -> None:
     if not runs["setting"].str.contains("measure cohort").all():
         pytest.skip("not a cohort sweep")
     assert (runs["status"] == "ok").all()
-    passengers = pd.read_csv(folder / "passengers.csv")
+    table = folder / "passengers.csv"
+    passengers = pd.read_csv(table if table.exists() else folder / "passengers.csv.gz")  # packed: rsopt report --pack
     measured = passengers[passengers["measured"]]
     for (_, _), group in measured.groupby(["setting", "seed"]):
         ids = {v: tuple(sorted(g["passenger"])) for v, g in group.groupby("variant")}

@@ -101,12 +101,16 @@ def method_table(runs: pd.DataFrame) -> pd.DataFrame:
             v = pd.to_numeric(ok[col], errors="coerce").dropna()
             return float(v.mean()) if len(v) else math.nan
 
-        ws = pd.to_numeric(ok["weighted_sum"], errors="coerce").dropna()
+        cohort = bool(pd.to_numeric(g["cohort_size"], errors="coerce").notna().any())
+        pre = "cohort_" if cohort else ""  # a cohort's W, Y and WS are its own passengers'
+        ws = pd.to_numeric(ok[f"{pre}weighted_sum"], errors="coerce").dropna()
         rows.append({
-            "setting": setting, "variant": var, "runs": len(g), "ok": len(ok),
-            "W_min": mean("mean_wait_min"), "Y_min": mean("mean_travel_min"),
+            "setting": setting, "variant": var, "runs": len(g), "ok": len(ok), "cohort": cohort,
+            "W_min": mean(f"{pre}wait_min" if cohort else "mean_wait_min"),
+            "Y_min": mean(f"{pre}travel_min" if cohort else "mean_travel_min"),
             "WS": float(ws.mean()) if len(ws) else math.nan,
             "WS_sd": float(ws.std(ddof=1)) if len(ws) > 1 else math.nan,
+            "cohort_size": mean("cohort_size"), "cohort_unserved": mean("cohort_unserved"),
             "detour": mean("mean_detour"), "occupancy": mean("occupancy"), "served": mean("served"),
             "waiting_at_end": mean("waiting_at_end"), "empty_km": mean("empty_km"), "decisions": mean("decisions"),
             "ms_median": mean("decision_ms_median"), "ms_p95": mean("decision_ms_p95"),
@@ -188,12 +192,24 @@ def setting_sections(runs: pd.DataFrame, baseline: str | None, fig_dir: str | No
         m = mt[mt["setting"] == setting]
         seeds = sorted(runs[runs["setting"] == setting]["seed"].unique())
         parts.append(f"Seeds {_seed_text(seeds)}; means over the runs that finished.\n")
-        parts.append(_md_table(
-            ["method", "ok/runs", "W (min)", "Y (min)", "WS", "WS sd", "detour", "occupancy", "served",
-             "waiting at end", "empty km"],
-            [[r.variant, f"{r.ok}/{r.runs}", _f(r.W_min, 2), _f(r.Y_min, 2), _f(r.WS, 4), _f(r.WS_sd, 4),
-              _f(r.detour, 2), _f(r.occupancy, 2), _f(r.served, 1), _f(r.waiting_at_end, 1), _f(r.empty_km, 1)]
-             for r in m.itertuples()]))
+        if len(m) and bool(m["cohort"].any()):
+            parts.append("W, Y and WS are the cohort's (the passengers requesting in the measurement window, the "
+                         "same for every method of a seed); a cohort passenger still waiting or riding when the "
+                         "drain limit ends the run counts in 'unserved', with times censored there (lower "
+                         "bounds).\n")
+            parts.append(_md_table(
+                ["method", "ok/runs", "cohort", "unserved", "W (min)", "Y (min)", "WS", "WS sd", "detour",
+                 "occupancy", "served", "waiting at end", "empty km"],
+                [[r.variant, f"{r.ok}/{r.runs}", _f(r.cohort_size, 1), _f(r.cohort_unserved, 1), _f(r.W_min, 2),
+                  _f(r.Y_min, 2), _f(r.WS, 4), _f(r.WS_sd, 4), _f(r.detour, 2), _f(r.occupancy, 2),
+                  _f(r.served, 1), _f(r.waiting_at_end, 1), _f(r.empty_km, 1)] for r in m.itertuples()]))
+        else:
+            parts.append(_md_table(
+                ["method", "ok/runs", "W (min)", "Y (min)", "WS", "WS sd", "detour", "occupancy", "served",
+                 "waiting at end", "empty km"],
+                [[r.variant, f"{r.ok}/{r.runs}", _f(r.W_min, 2), _f(r.Y_min, 2), _f(r.WS, 4), _f(r.WS_sd, 4),
+                  _f(r.detour, 2), _f(r.occupancy, 2), _f(r.served, 1), _f(r.waiting_at_end, 1),
+                  _f(r.empty_km, 1)] for r in m.itertuples()]))
         here = _versus_rows(stats, setting, baseline, metric)
         if baseline:
             if baseline not in set(runs[runs["setting"] == setting]["variant"]):

@@ -4,11 +4,13 @@ A record is what one run leaves: its row of ``runs.csv``, its summary, its passe
 ended. It is written at once and atomically under ``DIR/runs/`` by the process that started the sweep:
 first its passengers, then the record with their checksum, whose presence marks the run finished. A
 record that is missing, of another :data:`FORMAT`, or whose passengers do not match their checksum is
-not finished, and a resumed sweep redoes its run.
+not finished, and a resumed sweep redoes its run. A folder kept for the long term may hold its
+passengers gzipped (``KEY.passengers.csv.gz``, :func:`pack`): they are read as the plain file would be.
 """
 
 from __future__ import annotations
 
+import gzip
 import hashlib
 import json
 import math
@@ -172,8 +174,8 @@ class SweepStore:
         rec_path, pas_path = self._paths(spec.key)
         try:
             rec = json.loads(rec_path.read_text())
-            csv = pas_path.read_text()
-        except (OSError, ValueError):
+            csv = _read_passengers(pas_path)
+        except (OSError, ValueError, EOFError):
             return None
         if rec.get("format") != FORMAT or rec.get("spec", {}).get("key") != spec.key:
             return None
@@ -183,6 +185,27 @@ class SweepStore:
             return None
         rec["passengers_csv"] = csv
         return rec
+
+
+def _read_passengers(path: Path) -> str:
+    """A run's passengers CSV, plain or, when only that is there, gzipped beside it."""
+    try:
+        return path.read_text()
+    except FileNotFoundError:
+        return gzip.decompress(path.with_name(path.name + ".gz").read_bytes()).decode()
+
+
+def pack(out: Path) -> int:
+    """Gzip the passengers of every run of the sweep folder ``out`` (and its ``passengers.csv``); return how many.
+
+    For folders kept in a repository: the bytes are deterministic (no time stamp), the records and their
+    checksums are unchanged (they checksum the text), and :meth:`SweepStore.load` reads them as before.
+    """
+    files = sorted((out / "runs").glob("*.passengers.csv")) + [p for p in [out / "passengers.csv"] if p.exists()]
+    for path in files:
+        atomic_write(path.with_name(path.name + ".gz"), gzip.compress(path.read_bytes(), mtime=0))
+        path.unlink()
+    return len(files)
 
 
 def _record_sha(record: Mapping[str, Any]) -> str:

@@ -388,9 +388,12 @@ def console_table(runs: pd.DataFrame, baseline: str | None, metric: str = DEFAUL
         seeds = sorted(runs[runs["setting"] == setting]["seed"].unique())
         lines.append(f"{setting}  (seeds {','.join(str(s) for s in seeds)})")
         ref = f"{name} / {baseline or '-'} geo-mean [95% CI]"
-        lines.append(f"  {'method':<34} {'ok':>5} {'W min':>6} {'Y min':>6} {'WS':>7}  {ref:<28} {'b/w/e':>7} "
+        here = mt[mt["setting"] == setting]
+        cohort = bool(here["cohort"].any())  # W, Y and WS are the cohort's; 'left' its passengers unserved
+        left = f" {'left':>5}" if cohort else ""
+        lines.append(f"  {'method':<34} {'ok':>5} {'W min':>6} {'Y min':>6} {'WS':>7}{left}  {ref:<28} {'b/w/e':>7} "
                      f"{'p95 ms':>7}")
-        for r in mt[mt["setting"] == setting].itertuples():
+        for r in here.itertuples():
             ratio, bwe = "", ""
             q = rs[(rs["setting"] == setting) & (rs["variant"] == r.variant)] if len(rs) else rs
             if len(q):
@@ -404,8 +407,12 @@ def console_table(runs: pd.DataFrame, baseline: str | None, metric: str = DEFAUL
             def f(x: float, nd: int) -> str:
                 return f"{x:.{nd}f}" if math.isfinite(x) else "-"
 
+            unserved = f" {f(r.cohort_unserved, 1):>5}" if cohort else ""
             lines.append(f"  {r.variant:<34} {r.ok:>2}/{r.runs:<2} {f(r.W_min, 2):>6} {f(r.Y_min, 2):>6} "
-                         f"{f(r.WS, 4):>7}  {ratio:<28} {bwe:>7} {f(r.ms_p95, 2):>7}")
+                         f"{f(r.WS, 4):>7}{unserved}  {ratio:<28} {bwe:>7} {f(r.ms_p95, 2):>7}")
+    if bool(mt["cohort"].any()):
+        lines.append("W, Y, WS: the cohort's passengers (the same for every method of a seed); left: cohort passengers "
+                     "not delivered by the drain limit (their times censored there).")
     if len(rs):
         lines.append(f"{name} ratios seed by seed (b/w/e: seeds better / worse / equal); 95% intervals of the log "
                      "ratios, not adjusted: report.md adjusts them for the number of comparisons it makes.")

@@ -1,0 +1,282 @@
+"""Numbers quoted in Markdown that come back from the records of a sweep: ``rsopt quote``.
+
+A document quotes a comparison between two HTML comments, which Markdown does not show::
+
+    <!-- rsopt quote ratios records/confirm records/overload baseline=gh -->
+    | method | aa-downtown | ... |
+    <!-- rsopt end -->
+
+    `rhc` takes <!-- rsopt quote ratio records/overload rhc/gh -->0.705 [0.585, 0.850]<!-- rsopt end --> of ...
+
+What lies between the two comments is written by this module from the records of the folders named
+(paths relative to the document, as its links are), so a test can regenerate every quoted number and
+fail when the text says something its records do not (:func:`check`), and ``rsopt quote --write``
+rewrites them. The kinds:
+
+``ratios FOLDER... [baseline=V] [metric=M] [variants=A,B]``
+    a table: one row per variant, one column per setting of the folders, each cell the geometric mean
+    of the per-seed paired ratios to ``baseline`` (default: the sweep's) with its interval adjusted for
+    the m comparisons of the folder's family (:func:`rsopt.experiment.report.report_stats`, the numbers
+    of its report when ``baseline`` and ``metric`` are the report's), bold where that interval clears 1.
+``ratio FOLDER VARIANT/REF [setting=TEXT] [metric=M] [show=all|geomean|interval]``
+    one such cell inline (``setting`` picks, by a part of its name, the setting when there are several).
+``mean FOLDER VARIANT COLUMN [setting=TEXT] [digits=N]``
+    the mean over seeds of one column of ``runs.csv`` for one variant.
+``methods FOLDER [setting=TEXT] [columns=A,B]``
+    a table of the means over seeds of ``columns`` per variant (default: the cohort's W, Y, WS and
+    passengers left unserved).
+
+The metric defaults to the one the folder's report compares on (``sweep.json``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import shlex
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from rsopt.core.errors import InputError
+from rsopt.experiment.report import report_stats, versus_verdict
+from rsopt.experiment.stats import DEFAULT_METRIC, metric_name
+from rsopt.experiment.store import SweepStore, finished_records
+from rsopt.experiment.sweep import read_sweep_doc, spec_from_json, tables
+
+BLOCK = re.compile(r"<!-- rsopt quote (?P<args>.*?) -->(?P<body>.*?)<!-- rsopt end -->", re.S)
+#: Column headers of the ``methods`` kind.
+HEADERS = {"cohort_wait_min": "W (min)", "cohort_travel_min": "Y (min)", "cohort_weighted_sum": "WS",
+           "cohort_unserved": "unserved", "cohort_size": "cohort", "mean_wait_min": "W (min)",
+           "mean_travel_min": "Y (min)", "weighted_sum": "WS", "occupancy": "occupancy",
+           "mean_detour": "detour", "waiting_at_end": "waiting at end", "decision_ms_median": "decision ms median",
+           "decision_ms_p95": "decision ms p95", "wall_s": "run wall s"}
+METHOD_COLUMNS = ("cohort_wait_min", "cohort_travel_min", "cohort_weighted_sum", "cohort_unserved")
+
+
+@dataclass(frozen=True)
+class Folder:
+    """The runs of one sweep folder, from its records, and the metric its report compares on."""
+
+    path: Path
+    runs: pd.DataFrame
+    baseline: str | None
+    metric: str
+
+    @classmethod
+    def load(cls, path: Path) -> Folder:
+        doc = read_sweep_doc(path)
+        specs = [spec_from_json(d) for d in doc["runs"]]
+        found = finished_records(specs, SweepStore(path))
+        records = [found[s.key] for s in specs if s.key in found]
+        if not records:
+            raise InputError(f"{str(path)!r} holds no run records (runs/*.json): nothing to quote")
+        runs, _ = tables(records)
+        meta = doc.get("report") or {}
+        return cls(path, runs, doc.get("settings", {}).get("baseline"), str(meta.get("metric") or DEFAULT_METRIC))
+
+    def settings(self, part: str | None = None) -> list[str]:
+        names = list(dict.fromkeys(self.runs["setting"]))
+        picked = [s for s in names if part is None or part in s]
+        if not picked:
+            raise InputError(f"{str(self.path)!r}: no setting matches {part!r} (settings: {'; '.join(names)})")
+        return picked
+
+    def setting(self, part: str | None) -> str:
+        picked = self.settings(part)
+        if len(picked) > 1:
+            raise InputError(f"{str(self.path)!r}: {len(picked)} settings match {part!r}; give setting=")
+        return picked[0]
+
+
+@dataclass(frozen=True)
+class Quote:
+    """One quoted block of a document: where it is, what it asks for, what it says."""
+
+    doc: Path
+    line: int
+    args: str
+    body: str
+
+
+def quotes(doc: Path) -> list[Quote]:
+    text = doc.read_text()
+    return [Quote(doc, text.count("\n", 0, m.start()) + 1, m["args"], m["body"]) for m in BLOCK.finditer(text)]
+
+
+class Loader:
+    """Folders by path, each read once."""
+
+    def __init__(self) -> None:
+        self._cache: dict[Path, Folder] = {}
+
+    def __call__(self, path: Path) -> Folder:
+        path = path.resolve()
+        if path not in self._cache:
+            self._cache[path] = Folder.load(path)
+        return self._cache[path]
+
+
+def render(q: Quote, load: Callable[[Path], Folder]) -> str:
+    """The text that belongs between the comments of ``q``, from its records."""
+    words = shlex.split(q.args)
+    if not words:
+        raise InputError(f"{q.doc}:{q.line}: a quote names no kind")
+    kind, rest = words[0], words[1:]
+    pos = [w for w in rest if "=" not in w]
+    opts = dict(w.split("=", 1) for w in rest if "=" in w)
+    where = f"{q.doc}:{q.line}"
+    base = q.doc.parent
+    try:
+        if kind == "ratios":
+            return _ratios([load(base / p) for p in pos], opts, block=q.body.startswith("\n"))
+        if kind == "ratio" and len(pos) == 2:
+            return _ratio(load(base / pos[0]), pos[1], opts)
+        if kind == "mean" and len(pos) == 3:
+            return _mean(load(base / pos[0]), pos[1], pos[2], opts)
+        if kind == "methods" and len(pos) == 1:
+            return _methods(load(base / pos[0]), opts, block=q.body.startswith("\n"))
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}") from None
+    raise InputError(f"{where}: cannot read the quote {q.args!r} (kinds: ratios, ratio, mean, methods)")
+
+
+def check(docs: Sequence[Path], load: Callable[[Path], Folder] | None = None) -> list[str]:
+    """One line per quote of ``docs`` whose text differs from what its records give (none: all agree)."""
+    load = load or Loader()
+    out = []
+    for doc in docs:
+        for q in quotes(doc):
+            want = render(q, load)
+            if want != q.body:
+                out.append(f"{q.doc}:{q.line}: the quote '{q.args}' says {q.body.strip()[:60]!r}; "
+                           f"its records give {want.strip()[:60]!r}")
+    return out
+
+
+def write(docs: Sequence[Path], load: Callable[[Path], Folder] | None = None) -> list[Path]:
+    """Rewrite every quote of ``docs`` from its records; return the documents that changed."""
+    load = load or Loader()
+    changed = []
+    for doc in docs:
+        text = doc.read_text()
+        found = iter(quotes(doc))  # in the order BLOCK.sub meets them
+
+        def sub(m: re.Match[str], found: Iterator[Quote] = found) -> str:
+            return f"<!-- rsopt quote {m['args']} -->{render(next(found), load)}<!-- rsopt end -->"
+
+        new = BLOCK.sub(sub, text)
+        if new != text:
+            doc.write_text(new)
+            changed.append(doc)
+    return changed
+
+
+def _f(x: float, nd: int = 3) -> str:
+    return "–" if not math.isfinite(x) else f"{x:.{nd}f}"
+
+
+def _cell(row: Mapping[str, Any], show: str = "all") -> str:
+    g, lo, hi = float(row["geomean"]), float(row["adj_low"]), float(row["adj_high"])
+    if show == "geomean":
+        return _f(g)
+    interval = f"[{_f(lo)}, {_f(hi)}]" if math.isfinite(lo) else "(one seed)"
+    if show == "interval":
+        return interval
+    return f"{_f(g)} {interval}"
+
+
+def _stats(f: Folder, baseline: str | None, metric: str | None) -> tuple[pd.DataFrame, str, str]:
+    ref = baseline or f.baseline
+    if not ref:
+        raise InputError("the sweep has no reference; give baseline=")
+    if ref not in set(f.runs["variant"]):
+        raise InputError(f"no variant {ref!r} (variants: {', '.join(dict.fromkeys(f.runs['variant']))})")
+    met = metric or f.metric
+    return report_stats(f.runs, ref, metric=met), ref, met
+
+
+def _labels(settings: Sequence[str]) -> list[str]:
+    """Column labels: the settings' names without the parts they all share (the instance when nothing is left)."""
+    parts = [s.split(", ") for s in settings]
+    common = set(parts[0]).intersection(*parts[1:]) if len(parts) > 1 else set(parts[0][1:])
+    labels = [", ".join(p for p in ps if p not in common) or ps[0] for ps in parts]
+    return labels
+
+
+def _ratios(folders: Sequence[Folder], opts: Mapping[str, str], *, block: bool) -> str:
+    if not folders:
+        raise InputError("a ratios quote names no folder")
+    columns: list[tuple[str, pd.DataFrame]] = []
+    family: list[str] = []
+    ref = met = ""
+    for f in folders:
+        stats, ref, met = _stats(f, opts.get("baseline"), opts.get("metric"))
+        family.append(f"m = {int(stats['m'].iloc[0]) if len(stats) else 0} in `{f.path.name}`")
+        columns += [(s, stats[(stats["setting"] == s) & (stats["ref_setting"] == s)]) for s in f.settings()]
+    variants = opts["variants"].split(",") if "variants" in opts else list(
+        dict.fromkeys(v for _, st in columns for v in st["variant"]))
+    header = ["method", *_labels([s for s, _ in columns])]
+    rows = []
+    for v in variants:
+        cells = [f"`{v}`"]
+        for _, st in columns:
+            hit = st[st["variant"] == v]
+            if not len(hit):
+                cells.append("–")
+                continue
+            r = hit.iloc[0].to_dict()
+            text = _cell(r)
+            cells.append(f"**{text}**" if versus_verdict(r) != "inconclusive" else text)
+        rows.append(cells)
+    table = "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+                      + ["| " + " | ".join(c) + " |" for c in rows])
+    caption = (f"Paired ratio of {metric_name(met)} to `{ref}`, seed by seed: geometric mean [interval adjusted "
+               f"for the m comparisons of its family: {', '.join(family)}]; bold where the adjusted interval "
+               "clears 1.")
+    return f"\n{table}\n\n{caption}\n" if block else table
+
+
+def _ratio(f: Folder, pair: str, opts: Mapping[str, str]) -> str:
+    if "/" not in pair:
+        raise InputError(f"{pair!r} is not VARIANT/REFERENCE")
+    var, ref = pair.split("/", 1)
+    stats, _, _ = _stats(f, ref, opts.get("metric"))
+    s = f.setting(opts.get("setting"))
+    hit = stats[(stats["setting"] == s) & (stats["variant"] == var)]
+    if not len(hit):
+        raise InputError(f"no comparison of {var!r} with {ref!r} in {s!r}")
+    return _cell(hit.iloc[0].to_dict(), opts.get("show", "all"))
+
+
+def _column_mean(f: Folder, setting: str, var: str, col: str) -> float:
+    if col not in f.runs.columns:
+        raise InputError(f"runs.csv has no column {col!r}")
+    g = f.runs[(f.runs["setting"] == setting) & (f.runs["variant"] == var) & (f.runs["status"] == "ok")]
+    if not len(g):
+        raise InputError(f"no finished run of {var!r} in {setting!r}")
+    return float(pd.to_numeric(g[col], errors="coerce").mean())
+
+
+def _mean(f: Folder, var: str, col: str, opts: Mapping[str, str]) -> str:
+    return _f(_column_mean(f, f.setting(opts.get("setting")), var, col), int(opts.get("digits", "2")))
+
+
+def _digits(col: str) -> int:
+    return 1 if col.endswith("unserved") else 3 if col.endswith("weighted_sum") else 2
+
+
+def _methods(f: Folder, opts: Mapping[str, str], *, block: bool) -> str:
+    s = f.setting(opts.get("setting"))
+    cols = opts["columns"].split(",") if "columns" in opts else list(METHOD_COLUMNS)
+    header = ["method", "runs", *[HEADERS.get(c, c) for c in cols]]
+    rows = []
+    for v in dict.fromkeys(f.runs[f.runs["setting"] == s]["variant"]):
+        n = int(((f.runs["setting"] == s) & (f.runs["variant"] == v)).sum())
+        rows.append([f"`{v}`", str(n), *[_f(_column_mean(f, s, v, c), _digits(c)) for c in cols]])
+    table = "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+                      + ["| " + " | ".join(c) + " |" for c in rows])
+    return f"\n{table}\n" if block else table
