@@ -32,6 +32,7 @@ import numpy as np
 
 import solvers.assignment as assignment
 from rsopt.core.status import SolveStatus
+from rsopt.experiment.runner import source_commit
 from solvers.random_subproblems import fleet_subproblem
 from solvers.registry import load_solvers
 from solvers.subproblem import Subproblem, SubproblemSolver, SubproblemTooLarge
@@ -201,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         SECTION,
         "",
         "Written by `benchmarks/bench_subproblem.py` "
-        f"({settings}; {time.perf_counter() - t0:.0f} s in all). Subproblems from",
+        f"({settings}; {time.perf_counter() - t0:.0f} s in all; commit {source_commit()}). Subproblems from",
         "`solvers.random_subproblems.fleet_subproblem`: each vehicle 1-6 options (own drops, nearest",
         "pickups), pickups shared among nearby vehicles, 1-3 waiting passengers per vehicle. One",
         "`solve(problem)` per instance and solver (`lexmin=False`, the production call), wall time;",

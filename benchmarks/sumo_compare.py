@@ -18,7 +18,7 @@ from rsopt.core.metrics import passenger_table, summarize
 from rsopt.core.model import Objective
 from rsopt.engines.base import RunOptions, demand_until
 from rsopt.engines.sumo.solo import solo_ride_times
-from rsopt.experiment.runner import run
+from rsopt.experiment.runner import run, source_commit
 
 
 def seeds_of(text: str) -> list[int]:
@@ -71,6 +71,7 @@ def main() -> None:
         r_.origin, r_.destination, strict=True)]) / inst.speed_mps))) for s in solo
         for r_ in [inst.make_requests(s, until_s=demand_until(inst, RunOptions()))]]
     print(f"\nmedian solo SUMO ride / free-flow direct time, per seed: {', '.join(f'{x:.2f}' for x in ratio)}")
+    print(f"seeds {args.seeds}, each instance's default stop rule (first-k); commit {source_commit()}")
 
 
 if __name__ == "__main__":

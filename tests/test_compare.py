@@ -21,7 +21,7 @@ from rsopt.core.methods import parse_variant, parse_variants, variant
 from rsopt.engines.base import RunOptions
 from rsopt.experiment import executors
 from rsopt.experiment.executors import execute
-from rsopt.experiment.report import paired_ratios, ratio_summary, t_interval
+from rsopt.experiment.report import paired_ratios, report_stats, t_interval
 from rsopt.experiment.spec import Experiment, RunSpec, parse_floats, parse_seeds
 from rsopt.experiment.store import WALL_COLUMNS, SweepStore
 from rsopt.experiment.sweep import sweep
@@ -159,9 +159,9 @@ def test_paired_ratios_pair_by_seed() -> None:
     r = paired_ratios(runs, "gh")
     assert r["seed"].tolist() == [1, 2]
     assert r["ratio"].tolist() == pytest.approx([0.5, 1.5])
-    s = ratio_summary(r).iloc[0]
-    assert s["pairs"] == 2 and s["ratio_mean"] == pytest.approx(1.0) and s["better_on"] == 1
-    assert s["ratio_geomean"] == pytest.approx(math.sqrt(0.75))
+    s = report_stats(runs, "gh").iloc[0]
+    assert s["pairs"] == 2 and s["ratio_mean"] == pytest.approx(1.0) and (s["below"], s["above"]) == (1, 1)
+    assert s["geomean"] == pytest.approx(math.sqrt(0.75))
 
 
 # ------------------------------------------------------------------------------------------ sweeps

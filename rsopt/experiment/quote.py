@@ -18,8 +18,10 @@ rewrites them. The kinds:
     of the per-seed paired ratios to ``baseline`` (default: the sweep's) with its interval adjusted for
     the m comparisons of the folder's family (:func:`rsopt.experiment.report.report_stats`, the numbers
     of its report when ``baseline`` and ``metric`` are the report's), bold where that interval clears 1.
-``ratio FOLDER VARIANT/REF [setting=TEXT] [metric=M] [show=all|geomean|interval]``
-    one such cell inline (``setting`` picks, by a part of its name, the setting when there are several).
+``ratio FOLDER VARIANT/REF [setting=TEXT] [metric=M] [show=all|geomean|interval|verdict] [threshold=X]``
+    one such cell inline (``setting`` picks, by a part of its name, the setting when there are several);
+    ``show=verdict`` gives the claim rule's verdict on "the ratio is below ``threshold``" (default 1):
+    holds, does not hold or inconclusive (:func:`rsopt.experiment.stats.claim_verdict`).
 ``mean FOLDER VARIANT COLUMN [setting=TEXT] [digits=N]``
     the mean over seeds of one column of ``runs.csv`` for one variant.
 ``methods FOLDER [setting=TEXT] [columns=A,B]``
@@ -43,9 +45,9 @@ import pandas as pd
 
 from rsopt.core.errors import InputError
 from rsopt.experiment.report import report_stats, versus_verdict
-from rsopt.experiment.stats import DEFAULT_METRIC, metric_name
+from rsopt.experiment.stats import DEFAULT_METRIC, Comparison, claim_verdict, metric_name
 from rsopt.experiment.store import SweepStore, finished_records
-from rsopt.experiment.sweep import read_sweep_doc, spec_from_json, tables
+from rsopt.experiment.sweep import Preface, preface_from_json, read_sweep_doc, spec_from_json, tables
 
 BLOCK = re.compile(r"<!-- rsopt quote (?P<args>.*?) -->(?P<body>.*?)<!-- rsopt end -->", re.S)
 #: Column headers of the ``methods`` kind.
@@ -65,6 +67,8 @@ class Folder:
     runs: pd.DataFrame
     baseline: str | None
     metric: str
+    #: The comparisons the report's preface adds to its family (``rsopt reproduce``'s claims).
+    extra: tuple[Comparison, ...] = ()
 
     @classmethod
     def load(cls, path: Path) -> Folder:
@@ -76,7 +80,10 @@ class Folder:
             raise InputError(f"{str(path)!r} holds no run records (runs/*.json): nothing to quote")
         runs, _ = tables(records)
         meta = doc.get("report") or {}
-        return cls(path, runs, doc.get("settings", {}).get("baseline"), str(meta.get("metric") or DEFAULT_METRIC))
+        preface = preface_from_json(meta.get("preface"))
+        extra = tuple(preface.comparisons(runs)) if isinstance(preface, Preface) else ()
+        return cls(path, runs, doc.get("settings", {}).get("baseline"), str(meta.get("metric") or DEFAULT_METRIC),
+                   extra)
 
     def settings(self, part: str | None = None) -> list[str]:
         names = list(dict.fromkeys(self.runs["setting"]))
@@ -196,7 +203,9 @@ def _stats(f: Folder, baseline: str | None, metric: str | None) -> tuple[pd.Data
     if ref not in set(f.runs["variant"]):
         raise InputError(f"no variant {ref!r} (variants: {', '.join(dict.fromkeys(f.runs['variant']))})")
     met = metric or f.metric
-    return report_stats(f.runs, ref, metric=met), ref, met
+    stats = report_stats(f.runs, ref, f.extra, metric=met)  # the report's family when ref and met are its own
+    return stats[(stats["ref_variant"] == ref) & (stats["setting"] == stats["ref_setting"])
+                 & (stats["metric"] == met)], ref, met
 
 
 def _labels(settings: Sequence[str]) -> list[str]:
@@ -249,7 +258,10 @@ def _ratio(f: Folder, pair: str, opts: Mapping[str, str]) -> str:
     hit = stats[(stats["setting"] == s) & (stats["variant"] == var)]
     if not len(hit):
         raise InputError(f"no comparison of {var!r} with {ref!r} in {s!r}")
-    return _cell(hit.iloc[0].to_dict(), opts.get("show", "all"))
+    row = hit.iloc[0].to_dict()
+    if opts.get("show") == "verdict":  # the claim "ratio below threshold", decided on the adjusted interval
+        return claim_verdict(float(row["adj_low"]), float(row["adj_high"]), float(opts.get("threshold", "1")), "below")
+    return _cell(row, opts.get("show", "all"))
 
 
 def _column_mean(f: Folder, setting: str, var: str, col: str) -> float:

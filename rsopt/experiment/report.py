@@ -58,24 +58,6 @@ def paired_ratios(runs: pd.DataFrame, baseline: str, metric: str = DEFAULT_METRI
     return joined[["setting", "variant", "seed", metric, "base", "ratio"]].reset_index(drop=True)
 
 
-def ratio_summary(ratios: pd.DataFrame) -> pd.DataFrame:
-    """Per setting and variant: seeds paired, mean ratio with its linear 95% interval, geometric mean, wins.
-
-    The linear summary of earlier reports (``benchmarks/ablation/summarize.py`` reads it); reports use
-    :func:`report_stats`, whose intervals are on the log scale and adjusted for multiplicity.
-    """
-    rows = []
-    for (setting, var), g in ratios.groupby(["setting", "variant"], sort=False):
-        r = g["ratio"].to_numpy(dtype=float)
-        m, lo, hi = t_interval(r)
-        pos = r[r > 0]
-        gm = float(np.exp(np.log(pos).mean())) if len(pos) == len(r) and len(r) else math.nan
-        rows.append({"setting": setting, "variant": var, "pairs": len(r), "ratio_mean": m, "ci_low": lo,
-                     "ci_high": hi, "ratio_geomean": gm, "better_on": int((r < 1).sum())})
-    return pd.DataFrame(rows, columns=["setting", "variant", "pairs", "ratio_mean", "ci_low", "ci_high",
-                                       "ratio_geomean", "better_on"])
-
-
 def setting_comparisons(runs: pd.DataFrame, baseline: str | None, metric: str = DEFAULT_METRIC) -> list[Comparison]:
     """Every variant against ``baseline`` in its own setting, where at least one seed pairs them."""
     if not baseline:

@@ -236,8 +236,9 @@ def paper_report(runs: pd.DataFrame, quick: bool, stats: pd.DataFrame | None = N
                          _f(_mean(runs, key, m, "weighted_sum"), 3)])
     out.append(_table(header, rows))
     out += ["", "### T9: execution time", "",
-            "The paper's total execution time per run against our total decision wall time (the controller "
-            "alone) and whole-run wall time, mean over seeds, ω = 0.5.", ""]
+            "The paper's total execution time per run against our whole-run wall time (simulation and "
+            "controller) and the controller's wall time per decision (median and p95 of each run), mean over "
+            "seeds, ω = 0.5.", ""]
     rows = []
     for name, paper_s in PAPER_EXEC_S.items():
         key = _setting_key(st[name], 0.5)
