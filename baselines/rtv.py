@@ -1,0 +1,494 @@
+"""Trip-vehicle assignment (Alonso-Mora, Samaranayake, Wallar, Frazzoli, Rus, PNAS 114(3), 2017): method ``rtv``.
+
+Every ``batch_s`` seconds the waiting requests (those assigned but not yet picked up included, so they
+may change vehicle) are assigned to vehicles as whole *trips*; riders on board stay where they are:
+
+1. RV and RTV graphs (:mod:`baselines.rtv_trips`): the trips every vehicle can serve within the
+   waiting limit ``Ω`` of their requests and the delay limit ``Δ`` of its riders, each with its best
+   stop order and its cost ``c(T, v) = J(plan) − J(empty trip)``, where ``J`` is the ω-weighted
+   waiting of the picks and riding of the riders, the terms of WS (``baselines.insertion``).
+2. The ILP over binaries ``ε_{T,v}`` and ``χ_r`` (request left unassigned)::
+
+       min  Σ c(T,v) ε_{T,v} + Σ_r c_ko,r χ_r
+       s.t. Σ_T ε_{T,v} ≤ 1  ∀v    (else v keeps its empty trip: its riders' drops)
+            Σ_{(T,v) ∋ r} ε_{T,v} + χ_r = 1  ∀r
+       c_ko,r = μ_w (t + unassigned_s − φ_r)   (r's weighted wait were it picked unassigned_s from now)
+
+   solved by HiGHS through ``highspy`` directly, warm-started from the greedy assignment (trips by size
+   descending, then cost, then vehicle and request ids, taken while their vehicle and requests are free).
+   ``highspy`` rather than cvxpy: measured on a batch of ``nyc-midtown-1000`` (``benchmarks/bench_rtv.py``
+   ``--ilp``), cvxpy spends most of its time canonicalizing the problem before HiGHS sees it and has no
+   MIP warm start for HiGHS; the model here is already a sparse matrix, so passing it is all that is
+   needed. ``solver=cvxpy`` keeps the cvxpy path for that comparison. A solve that fails or stops at
+   its time limit falls back to the greedy assignment (``fallback`` in the decision log, counted in
+   the run's ``fallbacks``).
+   Ties: every trip's coefficient carries ``tie_s · (1 + rank/n)`` weighted seconds, ``rank`` its
+   place in the order (vehicle id, trip size, request ids), so that of equal assignments the one with
+   lower vehicles and requests wins, the same for every solver.
+3. Rebalancing (``rebalance``): idle vehicles (nothing planned) are matched to the requests still
+   unassigned at least total travel time, ``min(#idle, #unassigned)`` pairs; the matching LP is
+   totally unimodular, and solved exactly as the assignment problem it is
+   (``scipy.optimize.linear_sum_assignment``). rsopt moves a vehicle only toward a stop, so a matched
+   vehicle is sent to pick the request up; the request stays waiting, so the next batch may give it
+   to another vehicle.
+
+No request is lost: a request no vehicle can reach by ``φ_r + Ω`` even driving straight to it gets
+the deadline ``e_r + Ω`` instead, ``e_r`` the earliest such arrival; a rider whose ``Δ`` its vehicle's
+current drop order already misses gets that order's arrival as its deadline. Both are counted
+(``relaxed_requests``, ``relaxed_riders`` in the decision log). Between batches a pickup gets its drop
+inserted at the cheapest position, as in GH and ``fh-milp``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time as _time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import cvxpy as cp
+import highspy
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import linear_sum_assignment
+
+from baselines.insertion import insert_drop, missing_drops
+from baselines.rtv_trips import VehicleTrips, batch_limits, drop_list, rr_edges, rv_candidates, vehicle_trips
+from rsopt.core.errors import InputError
+from rsopt.core.model import Decision, Event, Objective, Plan, RunSetup, StateView, Stop, StopKind, round_time
+from rsopt.core.native import start_highs_quietly
+from rsopt.core.params import as_dict, configure
+from rsopt.core.status import SolveStatus
+
+start_highs_quietly()
+
+log = logging.getLogger(__name__)
+
+#: The ILP's backends.
+SOLVERS = ("highspy", "cvxpy")
+
+#: HiGHS's model statuses mapped to the project's own, at the one point where they enter.
+_HIGHS_STATUS = {
+    highspy.HighsModelStatus.kOptimal: SolveStatus.OPTIMAL,
+    highspy.HighsModelStatus.kInfeasible: SolveStatus.INFEASIBLE,
+}
+#: cvxpy's statuses mapped likewise.
+_CVXPY_STATUS = {
+    cp.OPTIMAL: SolveStatus.OPTIMAL,
+    cp.INFEASIBLE: SolveStatus.INFEASIBLE,
+}
+
+
+def _positive(name: str, v: object) -> None:
+    if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+        raise InputError(f"rtv: {name} {v!r} is not a positive number of seconds", param=name)
+
+
+@dataclass(frozen=True)
+class RTVParams:
+    """Settings of ``rtv``.
+
+    Attributes
+    ----------
+    batch_s
+        Seconds between batches (the paper: 30).
+    max_wait_s
+        ``Ω``: latest pickup ``φ_r + Ω`` (the paper's experiments: 2, 4, 5 or 7 min; 5 min here).
+    max_delay_s
+        ``Δ``: latest drop-off of a rider, ``φ_i + τ(o_i, d_i) + Δ`` (the paper: ``Δ = 2Ω``).
+    max_vehicles
+        RV edges kept per request: its nearest vehicles by direct time (ties by id).
+    max_trips
+        Budget: trips of size ≥ 2 kept per vehicle, cheapest first; ``none`` for no budget.
+    exact_size
+        Trips of up to this many pickups get every stop order; larger ones insertion.
+    unassigned_s
+        ``c_ko``: an unassigned request costs its weighted wait as if picked this many seconds from now.
+    rebalance
+        Send idle vehicles toward the requests left unassigned.
+    solver
+        ``highspy`` or ``cvxpy`` (both HiGHS).
+    time_limit_s
+        HiGHS's time limit per batch; reaching it falls back to the greedy assignment.
+    tie_s
+        The tie-breaking perturbation, in weighted seconds per trip (see the module docstring).
+    """
+
+    batch_s: float = 30.0
+    max_wait_s: float = 300.0
+    max_delay_s: float = 600.0
+    max_vehicles: int = 30
+    max_trips: int | None = 60
+    exact_size: int = 3
+    unassigned_s: float = 3600.0
+    rebalance: bool = True
+    solver: str = "highspy"
+    time_limit_s: float = 10.0
+    tie_s: float = 1e-4
+
+    def __post_init__(self) -> None:
+        for name in ("batch_s", "max_wait_s", "max_delay_s", "unassigned_s", "time_limit_s"):
+            _positive(name, getattr(self, name))
+        for name, low in (("max_vehicles", 1), ("exact_size", 1)):
+            v = getattr(self, name)
+            if not (isinstance(v, int | np.integer) and not isinstance(v, bool) and v >= low):
+                raise InputError(f"rtv: {name} {v!r} is not an integer >= {low}", param=name)
+        if self.max_trips is not None and not (
+            isinstance(self.max_trips, int | np.integer) and not isinstance(self.max_trips, bool)
+            and self.max_trips >= 0
+        ):
+            raise InputError(f"rtv: max_trips {self.max_trips!r} is not an integer >= 0 or none", param="max_trips")
+        if self.solver not in SOLVERS:
+            raise InputError(f"rtv: solver {self.solver!r} is not one of {', '.join(SOLVERS)}", param="solver")
+        if not (isinstance(self.tie_s, int | float) and math.isfinite(self.tie_s) and self.tie_s >= 0):
+            raise InputError(f"rtv: tie_s {self.tie_s!r} is not a number of seconds >= 0", param="tie_s")
+        if not isinstance(self.rebalance, bool):
+            raise InputError(f"rtv: rebalance {self.rebalance!r} is not true or false", param="rebalance")
+
+
+# ---------------------------------------------------------------------------------------- the ILP
+@dataclass(frozen=True, eq=False)
+class TripTable:
+    """The RTV edges of one batch, in canonical order (vehicle id, trip size, request ids).
+
+    Attributes
+    ----------
+    vehicle, trips, coef, plans
+        One entry per RTV edge: vehicle id, requests, ``c(T, v)`` and the plan.
+    requests, penalty
+        The waiting requests (ascending) and their ``c_ko``.
+    """
+
+    vehicle: np.ndarray
+    trips: tuple[tuple[int, ...], ...]
+    coef: np.ndarray
+    plans: tuple[Plan, ...]
+    requests: np.ndarray
+    penalty: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.vehicle)
+
+    def objective(self, chosen: Sequence[int] | np.ndarray) -> float:
+        """``Σ c(T, v)`` over ``chosen`` plus ``c_ko`` of every request they leave out."""
+        chosen = np.asarray(chosen, dtype=np.int64)
+        served = {q for k in chosen.tolist() for q in self.trips[k]}
+        out = float(np.sum(self.coef[chosen])) if len(chosen) else 0.0
+        return out + float(sum(p for q, p in zip(self.requests.tolist(), self.penalty.tolist(), strict=True)
+                               if q not in served))
+
+
+def trip_table(per_vehicle: Sequence[VehicleTrips], requests: np.ndarray, penalty: np.ndarray) -> TripTable:
+    """All vehicles' trips in canonical order, with ``c(T, v)`` relative to each vehicle's empty trip."""
+    rows = []
+    for vt in sorted(per_vehicle, key=lambda x: x.vehicle):
+        for k, trip in enumerate(vt.trips):
+            rows.append((vt.vehicle, len(trip), trip, float(vt.cost[k]) - vt.empty_cost, vt.plans[k]))
+    rows.sort(key=lambda r: (r[0], r[1], r[2]))
+    return TripTable(
+        vehicle=np.array([r[0] for r in rows], dtype=np.int64),
+        trips=tuple(r[2] for r in rows),
+        coef=np.array([r[3] for r in rows], dtype=np.float64),
+        plans=tuple(r[4] for r in rows),
+        requests=np.asarray(requests, dtype=np.int64),
+        penalty=np.asarray(penalty, dtype=np.float64),
+    )
+
+
+def greedy(table: TripTable) -> np.ndarray:
+    """The paper's greedy assignment: trips by size descending, then cost ascending, then canonical order,
+    each taken while its vehicle and requests are free and it costs less than leaving its requests out."""
+    pen = dict(zip(table.requests.tolist(), table.penalty.tolist(), strict=True))
+    gain = np.array([table.coef[k] - sum(pen[q] for q in table.trips[k]) for k in range(len(table))])
+    sizes = np.array([len(t) for t in table.trips], dtype=np.int64)
+    order = np.lexsort((np.arange(len(table)), table.coef, -sizes))
+    used_v: set[int] = set()
+    used_r: set[int] = set()
+    chosen = []
+    for k in order.tolist():
+        j, trip = int(table.vehicle[k]), table.trips[k]
+        if j in used_v or used_r.intersection(trip) or gain[k] >= 0:
+            continue
+        used_v.add(j)
+        used_r.update(trip)
+        chosen.append(k)
+    return np.array(sorted(chosen), dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """The ILP's answer: chosen trips (indices into the table), objective, status, sizes and time."""
+
+    chosen: np.ndarray
+    objective: float
+    status: SolveStatus
+    raw_status: str
+    columns: int
+    rows: int
+    solve_s: float
+
+
+def _model(table: TripTable, tie_s: float, scale: float) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray, np.ndarray]:
+    """Constraint matrix (vehicle rows, then request rows; ε columns, then χ), costs and row bounds."""
+    n, m = len(table), len(table.requests)
+    vehicles = np.unique(table.vehicle)
+    sizes = np.array([len(t) for t in table.trips], dtype=np.int64)
+    flat = np.fromiter((q for t in table.trips for q in t), dtype=np.int64, count=int(sizes.sum()))
+    v_rows = np.searchsorted(vehicles, table.vehicle)
+    r_rows = len(vehicles) + np.searchsorted(table.requests, flat)
+    rows = np.concatenate([v_rows, r_rows, len(vehicles) + np.arange(m)])
+    cols = np.concatenate([np.arange(n), np.repeat(np.arange(n), sizes), n + np.arange(m)])
+    mat = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(vehicles) + m, n + m))
+    cost = np.concatenate([table.coef / scale + tie_s * (1.0 + np.arange(n) / max(n, 1)), table.penalty / scale])
+    lower = np.concatenate([np.zeros(len(vehicles)), np.ones(m)])
+    upper = np.ones(len(vehicles) + m)
+    return mat, cost, lower, upper
+
+
+def _warm(table: TripTable, chosen: np.ndarray) -> np.ndarray:
+    x = np.zeros(len(table) + len(table.requests))
+    x[chosen] = 1.0
+    served = {q for k in chosen.tolist() for q in table.trips[k]}
+    x[len(table):] = [0.0 if q in served else 1.0 for q in table.requests.tolist()]
+    return x
+
+
+def solve_ilp(table: TripTable, *, solver: str = "highspy", time_limit_s: float = 10.0, tie_s: float = 1e-4,
+              scale: float = 1.0, warm: np.ndarray | None = None) -> Assignment:
+    """Solve the assignment ILP; raises ``RuntimeError`` unless HiGHS reports an optimum.
+
+    ``scale`` divides every cost (the policy passes ``max(μ_w, μ_y)``, so that costs are weighted seconds
+    and ``tie_s`` means seconds); ``warm`` is a starting assignment (indices into the table).
+    """
+    if len(table.requests) == 0:
+        return Assignment(np.zeros(0, dtype=np.int64), 0.0, SolveStatus.OPTIMAL, "empty", 0, 0, 0.0)
+    mat, cost, lower, upper = _model(table, tie_s, scale)
+    start = _time.perf_counter()
+    if solver == "highspy":
+        x, status, raw = _solve_highspy(mat, cost, lower, upper, time_limit_s,
+                                        None if warm is None else _warm(table, warm))
+    elif solver == "cvxpy":
+        x, status, raw = _solve_cvxpy(mat, cost, lower, upper, time_limit_s)
+    else:
+        raise InputError(f"rtv: solver {solver!r} is not one of {', '.join(SOLVERS)}", param="solver")
+    solve_s = _time.perf_counter() - start
+    if status is not SolveStatus.OPTIMAL or x is None:
+        raise RuntimeError(f"rtv: HiGHS ({solver}) returned status {raw!r} on {len(table)} trips")
+    chosen = np.flatnonzero(x[: len(table)] > 0.5)
+    return Assignment(chosen, table.objective(chosen), status, raw, mat.shape[1], mat.shape[0], solve_s)
+
+
+def _solve_highspy(mat: sp.csc_matrix, cost: np.ndarray, lower: np.ndarray, upper: np.ndarray, time_limit_s: float,
+                   warm: np.ndarray | None) -> tuple[np.ndarray | None, SolveStatus, str]:
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("time_limit", float(time_limit_s))
+    h.setOptionValue("mip_rel_gap", 0.0)
+    h.setOptionValue("mip_abs_gap", 0.0)
+    h.setOptionValue("threads", 1)
+    h.setOptionValue("random_seed", 0)
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = mat.shape[1], mat.shape[0]
+    lp.col_cost_ = cost
+    lp.col_lower_ = np.zeros(mat.shape[1])
+    lp.col_upper_ = np.ones(mat.shape[1])
+    lp.row_lower_, lp.row_upper_ = lower, upper
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = mat.indptr.astype(np.int32)
+    lp.a_matrix_.index_ = mat.indices.astype(np.int32)
+    lp.a_matrix_.value_ = mat.data
+    lp.integrality_ = [highspy.HighsVarType.kInteger] * mat.shape[1]
+    h.passModel(lp)
+    if warm is not None:
+        sol = highspy.HighsSolution()
+        sol.col_value = list(warm)
+        h.setSolution(sol)
+    h.run()
+    ms = h.getModelStatus()
+    status = _HIGHS_STATUS.get(ms, SolveStatus.ERROR)
+    x = np.asarray(h.getSolution().col_value, dtype=np.float64) if status is SolveStatus.OPTIMAL else None
+    return x, status, h.modelStatusToString(ms)
+
+
+def _solve_cvxpy(mat: sp.csc_matrix, cost: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 time_limit_s: float) -> tuple[np.ndarray | None, SolveStatus, str]:
+    x = cp.Variable(mat.shape[1], boolean=True)
+    problem = cp.Problem(cp.Minimize(cost @ x), [mat @ x >= lower, mat @ x <= upper])
+    problem.solve(solver=cp.HIGHS, mip_rel_gap=0.0, mip_abs_gap=0.0, time_limit=float(time_limit_s),
+                  threads=1, output_flag=False)
+    status = _CVXPY_STATUS.get(problem.status, SolveStatus.ERROR)
+    return (None if x.value is None else np.asarray(x.value)), status, str(problem.status)
+
+
+# ---------------------------------------------------------------------------------------- rebalancing
+def rebalance(state: StateView, plans: Mapping[int, Plan], unassigned: Sequence[int]) -> dict[int, Plan]:
+    """Idle vehicles (in service, not leaving, nothing planned) matched to unassigned requests at least
+    total travel time; every matched vehicle is sent to pick its request up. Ties: lower ids first."""
+    idle = [j for j in sorted(state.vehicles) if not plans[j] and not state.vehicles[j].leaving
+            and state.vehicles[j].capacity > state.vehicles[j].load]
+    reqs = sorted(int(q) for q in unassigned)
+    if not idle or not reqs:
+        return {}
+    dist = state.network.distance_matrix([state.vehicles[j].position for j in idle],
+                                         [state.waiting[q].origin for q in reqs])
+    tau = dist / np.array([state.vehicles[j].speed for j in idle])[:, None]
+    finite = np.isfinite(tau)
+    big = (float(tau[finite].max()) + 1.0) * (len(idle) + len(reqs)) if finite.any() else 1.0
+    rows, cols = linear_sum_assignment(np.where(finite, tau, big))
+    return {idle[r]: (Stop.pick(reqs[c]),) for r, c in zip(rows.tolist(), cols.tolist(), strict=True) if finite[r, c]}
+
+
+# ---------------------------------------------------------------------------------------- the policy
+@dataclass(frozen=True)
+class Batch:
+    """What one batch built: the trip table, per-vehicle trips and the counts for the decision log."""
+
+    table: TripTable
+    vehicles: tuple[VehicleTrips, ...]
+    relaxed_requests: tuple[int, ...]
+    rv_edges: int
+    rr_edges: int
+
+
+def build_batch(state: StateView, plans: Mapping[int, Plan], objective: Objective, params: RTVParams) -> Batch:
+    """The RV and RTV graphs of one batch and the ILP's table (``plans`` hold every rider's drop)."""
+    t = float(state.time)
+    limits = batch_limits(state, params.max_wait_s)
+    rr = rr_edges(state, limits)
+    current = {j: {s.passenger for s in plans[j] if s.kind is StopKind.PICK} for j in limits.vehicles}
+    cands = rv_candidates(state, limits, params.max_vehicles, current)
+    dl = dict(zip(limits.requests.tolist(), limits.pick_deadline.tolist(), strict=True))
+    col = {q: c for c, q in enumerate(limits.requests.tolist())}
+    out = []
+    for j in sorted(state.vehicles):
+        drops = drop_list(plans[j])
+        if state.vehicles[j].leaving:
+            out.append(vehicle_trips(state, j, drops, [], dl, None, objective, max_delay_s=params.max_delay_s,
+                                     exact_size=params.exact_size, max_trips=params.max_trips))
+            continue
+        qs = cands[j]
+        ix = np.array([col[q] for q in qs], dtype=np.int64)
+        out.append(vehicle_trips(state, j, drops, qs, dl, rr[np.ix_(ix, ix)], objective,
+                                 max_delay_s=params.max_delay_s, exact_size=params.exact_size,
+                                 max_trips=params.max_trips))
+    phi = np.array([state.waiting[int(q)].request_time for q in limits.requests], dtype=np.float64)
+    penalty = objective.mu_w * (t + params.unassigned_s - phi)
+    table = trip_table(out, limits.requests, penalty)
+    return Batch(table, tuple(out), tuple(int(q) for q in limits.requests[limits.relaxed]),
+                 sum(len(v) for v in cands.values()), int(rr.sum()) // 2)
+
+
+class RTVPolicy:
+    """Trip-vehicle assignment as a dispatch policy (method name ``rtv``).
+
+    Parameters
+    ----------
+    params
+        Settings; defaults in :class:`RTVParams`.
+    """
+
+    name = "rtv"
+    node_arrival_epochs = False
+
+    def __init__(self, params: RTVParams | None = None) -> None:
+        self.params = params if params is not None else RTVParams()
+        self._objective: Objective | None = None
+        self._next: float | None = None
+        self._faults = 0
+        self._relaxed: set[int] = set()
+        self._relaxed_riders: set[int] = set()
+        self._cut = 0
+
+    @property
+    def parameters(self) -> dict[str, Any]:
+        """The settings (recorded with every run)."""
+        return as_dict(self.params)
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Run totals: failed solves, requests and riders with a relaxed limit, trips cut by the budget."""
+        return {"fallbacks": self._faults, "relaxed_requests": len(self._relaxed),
+                "relaxed_riders": len(self._relaxed_riders), "cut_trips": self._cut}
+
+    def start(self, setup: RunSetup) -> None:
+        self._objective = setup.objective
+        self._next = None
+        self._faults = 0
+        self._relaxed = set()
+        self._relaxed_riders = set()
+        self._cut = 0
+
+    def solve(self, table: TripTable, warm: np.ndarray, scale: float) -> Assignment:
+        """The ILP of one batch (a seam for the tests, which make it fail)."""
+        p = self.params
+        return solve_ilp(table, solver=p.solver, time_limit_s=p.time_limit_s, tie_s=p.tie_s, scale=scale, warm=warm)
+
+    def decide(self, state: StateView, events: Sequence[Event]) -> Decision | None:
+        if self._objective is None:
+            raise InputError("rtv: decide() called before start()")
+        obj = self._objective
+        t = float(state.time)
+        plans = {j: v.plan for j, v in state.vehicles.items()}
+        drops = 0
+        for j, i in missing_drops(state, plans):
+            ins = insert_drop(state, j, plans[j], i, obj)
+            plans[j] = (*plans[j][: ins.position], Stop.drop(i), *plans[j][ins.position:])
+            drops += 1
+        if self._next is not None and t < self._next - 1e-6:
+            if not drops:
+                return None
+            controls = {j: p for j, p in plans.items() if p != state.vehicles[j].plan}
+            return Decision(controls=controls, kind="insert-drop", stats={"drops_inserted": drops})
+
+        self._next = round_time(t + self.params.batch_s)
+        start = _time.perf_counter()
+        batch = build_batch(state, plans, obj, self.params)
+        build_s = _time.perf_counter() - start
+        table = batch.table
+        warm = greedy(table)
+        stats: dict[str, Any] = {}
+        try:
+            choice = self.solve(table, warm, max(obj.mu_w, obj.mu_y))
+            chosen = choice.chosen
+            stats.update(status=choice.status.value, objective=choice.objective, solve_s=choice.solve_s,
+                         rows=choice.rows, columns=choice.columns)
+        except Exception as exc:  # noqa: BLE001 - a failed solve (status, time limit, crash) is counted, not fatal
+            fault = f"HiGHS solve failed ({type(exc).__name__}: {(str(exc).strip() or '-').splitlines()[0][:200]})"
+            self._faults += 1
+            log.log(logging.WARNING if self._faults == 1 else logging.INFO,
+                    "rtv at t=%g: %s; the greedy assignment is used", t, fault)
+            chosen = warm
+            stats.update(fallback="greedy", fault=fault, objective=table.objective(warm))
+        new_plans = {vt.vehicle: vt.empty_plan for vt in batch.vehicles}
+        for k in chosen.tolist():
+            new_plans[int(table.vehicle[k])] = table.plans[k]
+        served = {q for k in chosen.tolist() for q in table.trips[k]}
+        unassigned = [q for q in table.requests.tolist() if q not in served]
+        moved = rebalance(state, new_plans, unassigned) if self.params.rebalance else {}
+        new_plans.update(moved)
+        controls = {j: p for j, p in new_plans.items() if p != state.vehicles[j].plan}
+
+        riders = {i for vt in batch.vehicles for i in vt.relaxed_riders}
+        cut = sum(vt.cut for vt in batch.vehicles)
+        self._relaxed.update(batch.relaxed_requests)
+        self._relaxed_riders.update(riders)
+        self._cut += cut
+        sizes = np.bincount([len(tr) for tr in table.trips], minlength=2)[1:] if len(table) else np.zeros(1, int)
+        stats.update(
+            waiting=len(state.waiting), rv_edges=batch.rv_edges, rr_edges=batch.rr_edges, trips=len(table),
+            trips_by_size="/".join(str(int(x)) for x in sizes), cut_trips=cut,
+            budget_vehicles=sum(vt.budget_hit for vt in batch.vehicles),
+            sequences=sum(vt.sequences for vt in batch.vehicles), build_s=build_s,
+            greedy_objective=table.objective(warm), assigned=len(served), unassigned=len(unassigned),
+            rebalanced=len(moved), relaxed_requests=len(batch.relaxed_requests), relaxed_riders=len(riders),
+            relaxed_requests_total=len(self._relaxed), relaxed_riders_total=len(self._relaxed_riders),
+            drops_inserted=drops,
+        )
+        return Decision(controls=controls, wake_at=self._next, kind="batch", stats=stats)
+
+
+def make_rtv(**overrides: Any) -> RTVPolicy:
+    """``rtv``: trip-vehicle assignment with :class:`RTVParams` defaults changed by ``overrides``."""
+    return RTVPolicy(configure(RTVParams, overrides, method="rtv"))
