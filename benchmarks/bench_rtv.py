@@ -58,12 +58,13 @@ def main(argv: list[str] | None = None) -> int:
 
     import instances
     from baselines.rtv import RTVPolicy, TripTable, solve_ilp
-    from rsopt.core.methods import make_policy
+    from rsopt.core.methods import make_policy, parse_variant
     from rsopt.core.model import Objective
     from rsopt.core.records import StopRule
     from rsopt.engines.builtin import simulate
 
-    policy = make_policy(a.method)
+    variant = parse_variant(a.method)
+    policy = make_policy(variant.method, variant.overrides)
     if not isinstance(policy, RTVPolicy):
         print(f"bench_rtv: {a.method!r} is not an rtv method", file=sys.stderr)
         return 2
