@@ -341,7 +341,7 @@ def rebalance(state: StateView, plans: Mapping[int, Plan], unassigned: Sequence[
 
 
 # ---------------------------------------------------------------------------------------- the policy
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Batch:
     """What one batch built: the trip table, per-vehicle trips and the counts for the decision log."""
 

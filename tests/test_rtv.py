@@ -284,6 +284,18 @@ def test_failed_solve_falls_back_to_greedy_and_is_counted() -> None:
     assert ok is not None and "fallback" not in ok.stats
 
 
+def test_time_limit_falls_back_to_greedy() -> None:
+    """A solve stopped by HiGHS's time limit is a fallback to the greedy assignment, its status named."""
+    net = line_graph(6)
+    s = state(net, [veh(0, 0, capacity=2), veh(1, 5, capacity=1)], [waiting(1, 1), waiting(2, 4)])
+    pol = policy(net, time_limit_s=1e-9, rebalance=False)
+    d = pol.decide(s, [Event(0.0, EventKind.JOIN, vehicle=0)])
+    table = build_batch(s, {0: (), 1: ()}, ORACLE, pol.params).table
+    assert d is not None and d.stats["fallback"] == "greedy" and "Time limit" in d.stats["fault"]
+    assert d.controls == {int(table.vehicle[k]): table.plans[k] for k in greedy(table)}
+    assert pol.counters["fallbacks"] == 1
+
+
 def test_fallbacks_reach_the_run_summary() -> None:
     """In a simulated run where every solve fails every batch is a fallback and everyone is still served."""
     rng = np.random.default_rng(3)
