@@ -100,6 +100,9 @@ class RTVParams:
         ``Δ``: latest drop-off of a rider, ``φ_i + τ(o_i, d_i) + Δ`` (the paper: ``Δ = 2Ω``).
     max_vehicles
         RV edges kept per request: its nearest vehicles by direct time (ties by id).
+    max_requests
+        RV edges kept per vehicle: its nearest requests by direct time (ties by id), besides the
+        requests assigned to it, which it always may keep.
     max_trips
         Budget: trips of size ≥ 2 kept per vehicle, cheapest first; ``none`` for no budget.
     exact_size
@@ -120,6 +123,7 @@ class RTVParams:
     max_wait_s: float = 300.0
     max_delay_s: float = 600.0
     max_vehicles: int = 30
+    max_requests: int = 30
     max_trips: int | None = 60
     exact_size: int = 3
     unassigned_s: float = 3600.0
@@ -131,7 +135,7 @@ class RTVParams:
     def __post_init__(self) -> None:
         for name in ("batch_s", "max_wait_s", "max_delay_s", "unassigned_s", "time_limit_s"):
             _positive(name, getattr(self, name))
-        for name, low in (("max_vehicles", 1), ("exact_size", 1)):
+        for name, low in (("max_vehicles", 1), ("max_requests", 1), ("exact_size", 1)):
             v = getattr(self, name)
             if not (isinstance(v, int | np.integer) and not isinstance(v, bool) and v >= low):
                 raise InputError(f"rtv: {name} {v!r} is not an integer >= {low}", param=name)
@@ -358,7 +362,7 @@ def build_batch(state: StateView, plans: Mapping[int, Plan], objective: Objectiv
     limits = batch_limits(state, params.max_wait_s)
     rr = rr_edges(state, limits)
     current = {j: {s.passenger for s in plans[j] if s.kind is StopKind.PICK} for j in limits.vehicles}
-    cands = rv_candidates(state, limits, params.max_vehicles, current)
+    cands = rv_candidates(state, limits, params.max_vehicles, params.max_requests, current)
     dl = dict(zip(limits.requests.tolist(), limits.pick_deadline.tolist(), strict=True))
     col = {q: c for c, q in enumerate(limits.requests.tolist())}
     out = []

@@ -9,7 +9,8 @@ by its deadline ``L_q`` and every rider's drop ``i`` by its deadline ``D_i`` (:c
 
 * **RV graph.** ``(v, r)`` when ``v`` can serve ``{r}``; before any stop table is built, pairs with
   ``t + τ_v(x_v, o_r) > L_r`` are pruned (exact, by the triangle inequality) and every request keeps
-  only its ``max_vehicles`` nearest vehicles (by direct time, ties by id; not exact, a size cap).
+  only its ``max_vehicles`` nearest vehicles and every vehicle its ``max_requests`` nearest requests (by
+  direct time, ties by id; not exact, size caps).
   ``(r1, r2)`` when a virtual empty vehicle at one origin at time ``t``, at the fleet's top speed, can
   pick both by their deadlines (exact: any vehicle serving both is no earlier).
 * **RTV graph, by size.** Size 1 is the RV edges of ``v``; a candidate of size ``k ≥ 2`` is kept only
@@ -315,13 +316,14 @@ def _insertion_sequences(cand: np.ndarray, best_seq: Mapping[tuple[int, ...], np
     return out
 
 
-def rv_candidates(state: StateView, limits: Limits, max_vehicles: int,
+def rv_candidates(state: StateView, limits: Limits, max_vehicles: int, max_requests: int,
                   current: Mapping[int, set[int]]) -> dict[int, list[int]]:
     """The RV graph before the stop tables: for every vehicle, the requests it may reach in time.
 
-    A request keeps its ``max_vehicles`` nearest vehicles (direct time, ties by id) that reach its origin
-    by its deadline; a vehicle also keeps the requests assigned to it (``current``) that it can reach in
-    time, so that it may keep them.
+    A request keeps its ``max_vehicles`` nearest vehicles that reach its origin by its deadline, and a
+    vehicle keeps at most ``max_requests`` of those edges, its nearest requests (direct time, ties by id).
+    A vehicle also keeps the requests assigned to it (``current``) that it can reach in time, beyond both
+    caps, so that it may keep them.
     """
     t = float(state.time)
     out: dict[int, list[int]] = {j: [] for j in limits.vehicles}
@@ -329,8 +331,8 @@ def rv_candidates(state: StateView, limits: Limits, max_vehicles: int,
         return out
     dl = limits.pick_deadline
     reach = t + limits.tau <= dl[None, :] + tolerances(dl)[None, :]
-    vrank = np.arange(len(limits.vehicles))
     edges = np.zeros_like(reach)
+    vrank = np.arange(len(limits.vehicles))
     for c in range(len(limits.requests)):
         rows = np.flatnonzero(reach[:, c])
         if len(rows) > max_vehicles:
@@ -338,10 +340,12 @@ def rv_candidates(state: StateView, limits: Limits, max_vehicles: int,
         edges[rows, c] = True
     col = {int(q): c for c, q in enumerate(limits.requests)}
     for row, j in enumerate(limits.vehicles):
-        for q in current.get(j, ()):
-            if q in col and reach[row, col[q]]:
-                edges[row, col[q]] = True
-        out[j] = [int(q) for q in limits.requests[edges[row]]]
+        cols = np.flatnonzero(edges[row])
+        if len(cols) > max_requests:
+            cols = cols[np.lexsort((cols, limits.tau[row, cols]))[:max_requests]]
+        keep = set(cols.tolist())
+        keep.update(col[q] for q in current.get(j, ()) if q in col and reach[row, col[q]])
+        out[j] = [int(limits.requests[c]) for c in sorted(keep)]
     return out
 
 

@@ -72,7 +72,8 @@ def random_state(rng: np.random.Generator, net: RoadNetwork = GRID) -> StateView
 def random_params(rng: np.random.Generator) -> RTVParams:
     """Limits that bind often on the 3x3 grid (100 m blocks, 5-10 m/s)."""
     return RTVParams(max_wait_s=float(rng.choice([60.0, 150.0, 300.0])),
-                     max_delay_s=float(rng.choice([60.0, 150.0, 600.0])), max_vehicles=100, max_trips=None,
+                     max_delay_s=float(rng.choice([60.0, 150.0, 600.0])), max_vehicles=100, max_requests=100,
+                     max_trips=None,
                      exact_size=3)
 
 
@@ -135,7 +136,7 @@ def exhaustive(s: StateView, j: int, pick_deadline: dict[int, float], objective:
 def incremental(s: StateView, params: RTVParams) -> tuple[dict[int, VehicleTrips], dict[int, float]]:
     limits = batch_limits(s, params.max_wait_s)
     rr = rr_edges(s, limits)
-    cands = rv_candidates(s, limits, params.max_vehicles, {})
+    cands = rv_candidates(s, limits, params.max_vehicles, params.max_requests, {})
     dl = dict(zip(limits.requests.tolist(), limits.pick_deadline.tolist(), strict=True))
     col = {q: c for c, q in enumerate(limits.requests.tolist())}
     out = {}
@@ -162,6 +163,18 @@ def test_trip_generation_equals_exhaustive_enumeration(seed: int) -> None:
         for trip, cost in want.items():
             assert have[trip] == pytest.approx(cost, rel=1e-9, abs=1e-12)
         assert vt.cut == 0 and not vt.budget_hit
+
+
+def test_rv_caps_keep_the_nearest_and_the_current() -> None:
+    """max_vehicles keeps a request's nearest vehicles, max_requests a vehicle's nearest requests; a vehicle
+    keeps the requests assigned to it beyond the caps."""
+    net = line_graph(9)
+    s = state(net, [veh(0, 0), veh(1, 4)], [waiting(1, 1), waiting(2, 3), waiting(3, 8)])
+    limits = batch_limits(s, 300.0)
+    assert rv_candidates(s, limits, 9, 9, {}) == {0: [1, 2, 3], 1: [1, 2, 3]}
+    assert rv_candidates(s, limits, 1, 9, {}) == {0: [1], 1: [2, 3]}
+    assert rv_candidates(s, limits, 9, 1, {}) == {0: [1], 1: [2]}
+    assert rv_candidates(s, limits, 9, 1, {0: {3}}) == {0: [1, 3], 1: [2]}
 
 
 def test_budget_cuts_and_counts() -> None:
@@ -386,6 +399,7 @@ def test_parameters_by_name_and_refusals() -> None:
     for bad, name in (({"batch_s": "0"}, "batch_s"), ({"max_wait_s": "inf"}, "max_wait_s"),
                       ({"max_trips": "-1"}, "max_trips"), ({"solver": "cbc"}, "solver"),
                       ({"exact_size": "0"}, "exact_size"), ({"max_vehicles": "1.5"}, "max_vehicles"),
+                      ({"max_requests": "0"}, "max_requests"),
                       ({"max_wiat_s": "1"}, "max_wiat_s"), ({"tie_s": "-1"}, "tie_s")):
         with pytest.raises(InputError, match=name) as info:
             make_rtv(**bad)
