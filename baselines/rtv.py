@@ -12,7 +12,7 @@ may change vehicle) are assigned to vehicles as whole *trips*; riders on board s
        min  Σ c(T,v) ε_{T,v} + Σ_r c_ko,r χ_r
        s.t. Σ_T ε_{T,v} ≤ 1  ∀v    (else v keeps its empty trip: its riders' drops)
             Σ_{(T,v) ∋ r} ε_{T,v} + χ_r = 1  ∀r
-       c_ko,r = μ_w (t + unassigned_s − φ_r)   (r's weighted wait were it picked unassigned_s from now)
+       c_ko,r = μ_w (unassigned_s + (1 + age_weight)(t − φ_r))
 
    solved by HiGHS through ``highspy`` directly, warm-started from the greedy assignment (trips by size
    descending, then cost, then vehicle and request ids, taken while their vehicle and requests are free).
@@ -32,8 +32,8 @@ may change vehicle) are assigned to vehicles as whole *trips*; riders on board s
    vehicle is sent to pick the request up; the request stays waiting, so the next batch may give it
    to another vehicle.
 
-No request is lost: a request no vehicle can reach by ``φ_r + Ω`` even driving straight to it gets
-the deadline ``e_r + Ω`` instead, ``e_r`` the earliest such arrival; a rider whose ``Δ`` its vehicle's
+No request is lost: a request no vehicle can reach by ``φ_r + Ω`` even driving straight to it has no
+waiting limit from then on, and its ``c_ko`` grows with its wait (``age_weight``); a rider whose ``Δ`` its vehicle's
 current drop order already misses gets that order's arrival as its deadline. Both are counted
 (``relaxed_requests``, ``relaxed_riders`` in the decision log). Between batches a pickup gets its drop
 inserted at the cheapest position, as in GH and ``fh-milp``.
@@ -108,7 +108,10 @@ class RTVParams:
     exact_size
         Trips of up to this many pickups get every stop order; larger ones insertion.
     unassigned_s
-        ``c_ko``: an unassigned request costs its weighted wait as if picked this many seconds from now.
+        ``c_ko``: an unassigned request costs its weighted wait as if picked this many seconds from now...
+    age_weight
+        ``α``: ...plus ``α`` times its wait so far, so that a request that has waited long is preferred to
+        new ones when not all can be served (and ranks nearer by ``α`` times its age in ``max_requests``).
     rebalance
         Send idle vehicles toward the requests left unassigned.
     solver
@@ -127,6 +130,7 @@ class RTVParams:
     max_trips: int | None = 60
     exact_size: int = 3
     unassigned_s: float = 3600.0
+    age_weight: float = 1.0
     rebalance: bool = True
     solver: str = "highspy"
     time_limit_s: float = 10.0
@@ -146,6 +150,8 @@ class RTVParams:
             raise InputError(f"rtv: max_trips {self.max_trips!r} is not an integer >= 0 or none", param="max_trips")
         if self.solver not in SOLVERS:
             raise InputError(f"rtv: solver {self.solver!r} is not one of {', '.join(SOLVERS)}", param="solver")
+        if not (isinstance(self.age_weight, int | float) and math.isfinite(self.age_weight) and self.age_weight >= 0):
+            raise InputError(f"rtv: age_weight {self.age_weight!r} is not a number >= 0", param="age_weight")
         if not (isinstance(self.tie_s, int | float) and math.isfinite(self.tie_s) and self.tie_s >= 0):
             raise InputError(f"rtv: tie_s {self.tie_s!r} is not a number of seconds >= 0", param="tie_s")
         if not isinstance(self.rebalance, bool):
@@ -362,7 +368,7 @@ def build_batch(state: StateView, plans: Mapping[int, Plan], objective: Objectiv
     limits = batch_limits(state, params.max_wait_s)
     rr = rr_edges(state, limits)
     current = {j: {s.passenger for s in plans[j] if s.kind is StopKind.PICK} for j in limits.vehicles}
-    cands = rv_candidates(state, limits, params.max_vehicles, params.max_requests, current)
+    cands = rv_candidates(state, limits, params.max_vehicles, params.max_requests, current, params.age_weight)
     dl = dict(zip(limits.requests.tolist(), limits.pick_deadline.tolist(), strict=True))
     col = {q: c for c, q in enumerate(limits.requests.tolist())}
     out = []
@@ -378,7 +384,7 @@ def build_batch(state: StateView, plans: Mapping[int, Plan], objective: Objectiv
                                  max_delay_s=params.max_delay_s, exact_size=params.exact_size,
                                  max_trips=params.max_trips))
     phi = np.array([state.waiting[int(q)].request_time for q in limits.requests], dtype=np.float64)
-    penalty = objective.mu_w * (t + params.unassigned_s - phi)
+    penalty = objective.mu_w * (params.unassigned_s + (1.0 + params.age_weight) * (t - phi))
     table = trip_table(out, limits.requests, penalty)
     return Batch(table, tuple(out), tuple(int(q) for q in limits.requests[limits.relaxed]),
                  sum(len(v) for v in cands.values()), int(rr.sum()) // 2)

@@ -54,9 +54,10 @@ class Limits:
     requests
         Waiting request ids, ascending.
     pick_deadline
-        ``L_r`` of every request (aligned with ``requests``): ``φ_r + Ω``, or, for a request no vehicle
-        can reach by then even driving straight to it, ``e_r + Ω`` with ``e_r = t + min_v τ_v(x_v, o_r)``
-        (the relaxed rule of ``docs/rtv.md``).
+        ``L_r`` of every request (aligned with ``requests``): ``φ_r + Ω``, or ``inf`` for a request no
+        vehicle can reach by then even driving straight to it, ``t + min_v τ_v(x_v, o_r) > φ_r + Ω``: it
+        has no waiting limit any more, and its cost of staying unassigned grows with its wait (the
+        relaxed rule of ``docs/rtv.md``).
     relaxed
         Which requests had their waiting limit relaxed at this batch.
     tau
@@ -88,7 +89,7 @@ def batch_limits(state: StateView, max_wait_s: float) -> Limits:
     deadline = phi + max_wait_s
     earliest = t + (tau.min(axis=0) if len(vids) else np.full(len(req), np.inf))
     relaxed = np.isfinite(earliest) & (earliest > deadline + tolerances(deadline))
-    deadline = np.where(relaxed, earliest + max_wait_s, deadline)
+    deadline = np.where(relaxed, np.inf, deadline)
     return Limits(req, deadline, relaxed, tau, vids)
 
 
@@ -317,20 +318,22 @@ def _insertion_sequences(cand: np.ndarray, best_seq: Mapping[tuple[int, ...], np
 
 
 def rv_candidates(state: StateView, limits: Limits, max_vehicles: int, max_requests: int,
-                  current: Mapping[int, set[int]]) -> dict[int, list[int]]:
+                  current: Mapping[int, set[int]], age_weight: float = 0.0) -> dict[int, list[int]]:
     """The RV graph before the stop tables: for every vehicle, the requests it may reach in time.
 
-    A request keeps its ``max_vehicles`` nearest vehicles that reach its origin by its deadline, and a
-    vehicle keeps at most ``max_requests`` of those edges, its nearest requests (direct time, ties by id).
-    A vehicle also keeps the requests assigned to it (``current``) that it can reach in time, beyond both
-    caps, so that it may keep them.
+    A request keeps its ``max_vehicles`` nearest vehicles that reach its origin by its deadline (direct
+    time, ties by id), and a vehicle keeps at most ``max_requests`` of those edges: the requests of least
+    ``τ_v(x_v, o_r) − age_weight · (t − φ_r)`` (ties by id), so that under overload a request that has
+    waited long is not always beaten by nearer new ones (the same trade as the ILP's ``c_ko``). A vehicle
+    also keeps the requests assigned to it (``current``) that it can reach in time, beyond both caps, so
+    that it may keep them.
     """
     t = float(state.time)
     out: dict[int, list[int]] = {j: [] for j in limits.vehicles}
     if len(limits.requests) == 0 or not limits.vehicles:
         return out
     dl = limits.pick_deadline
-    reach = t + limits.tau <= dl[None, :] + tolerances(dl)[None, :]
+    reach = np.isfinite(limits.tau) & (t + limits.tau <= dl[None, :] + tolerances(dl)[None, :])
     edges = np.zeros_like(reach)
     vrank = np.arange(len(limits.vehicles))
     for c in range(len(limits.requests)):
@@ -339,10 +342,12 @@ def rv_candidates(state: StateView, limits: Limits, max_vehicles: int, max_reque
             rows = rows[np.lexsort((vrank[rows], limits.tau[rows, c]))[:max_vehicles]]
         edges[rows, c] = True
     col = {int(q): c for c, q in enumerate(limits.requests)}
+    age = t - np.array([state.waiting[int(q)].request_time for q in limits.requests], dtype=np.float64)
     for row, j in enumerate(limits.vehicles):
         cols = np.flatnonzero(edges[row])
         if len(cols) > max_requests:
-            cols = cols[np.lexsort((cols, limits.tau[row, cols]))[:max_requests]]
+            rank = limits.tau[row, cols] - age_weight * age[cols]
+            cols = cols[np.lexsort((cols, rank))[:max_requests]]
         keep = set(cols.tolist())
         keep.update(col[q] for q in current.get(j, ()) if q in col and reach[row, col[q]])
         out[j] = [int(limits.requests[c]) for c in sorted(keep)]

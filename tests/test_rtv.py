@@ -365,17 +365,27 @@ def test_rebalancing_sends_idle_vehicles() -> None:
 
 
 def test_limits_are_relaxed_and_counted() -> None:
-    """A request no vehicle reaches within Ω gets e_r + Ω and is still served; a rider whose Δ the current
+    """A request no vehicle reaches within Ω loses its waiting limit and is still served; a rider whose Δ the current
     order misses gets that order's arrival; both counted."""
     net = line_graph(9)
     s = state(net, [veh(0, 0, onboard=[7], plan=(D(7),))], [waiting(1, 8)], [riding(7, 3, 0)], t=10.0)
     limits = batch_limits(s, 5.0)
-    assert limits.relaxed.tolist() == [True] and limits.pick_deadline.tolist() == [10.0 + 8.0 + 5.0]
+    assert limits.relaxed.tolist() == [True] and limits.pick_deadline.tolist() == [math.inf]
     pol = policy(net, max_wait_s=5.0, max_delay_s=1.0)
     d = pol.decide(s, [Event(10.0, EventKind.WAKE)])
     assert d is not None and d.controls == {0: (D(7), P(1))}
     assert d.stats["relaxed_requests"] == 1 and d.stats["relaxed_riders"] == 1
     assert pol.counters["relaxed_requests"] == 1 and pol.counters["relaxed_riders"] == 1
+
+
+def test_age_weight_prefers_the_long_waiting() -> None:
+    """One seat, an old request 4 s away and a new one 1 s away: age_weight=0 takes the new one (it saves
+    203 s of waiting against a c_ko 200 s higher), age_weight=1 the old one (its c_ko is 400 s higher)."""
+    net = line_graph(9)
+    s = state(net, [veh(0, 4, capacity=1)], [waiting(1, 0, phi=0.0), waiting(2, 5, phi=200.0)], t=200.0)
+    for alpha, want in ((0.0, 2), (1.0, 1)):
+        d = policy(net, age_weight=alpha, rebalance=False).decide(s, [Event(200.0, EventKind.WAKE)])
+        assert d is not None and d.controls == {0: (P(want),)}
 
 
 def test_overload_run_serves_everyone() -> None:
@@ -400,7 +410,8 @@ def test_parameters_by_name_and_refusals() -> None:
                       ({"max_trips": "-1"}, "max_trips"), ({"solver": "cbc"}, "solver"),
                       ({"exact_size": "0"}, "exact_size"), ({"max_vehicles": "1.5"}, "max_vehicles"),
                       ({"max_requests": "0"}, "max_requests"),
-                      ({"max_wiat_s": "1"}, "max_wiat_s"), ({"tie_s": "-1"}, "tie_s")):
+                      ({"max_wiat_s": "1"}, "max_wiat_s"), ({"tie_s": "-1"}, "tie_s"),
+                      ({"age_weight": "-1"}, "age_weight")):
         with pytest.raises(InputError, match=name) as info:
             make_rtv(**bad)
         assert "\n" not in str(info.value)
