@@ -371,6 +371,9 @@ def build_batch(state: StateView, plans: Mapping[int, Plan], objective: Objectiv
     cands = rv_candidates(state, limits, params.max_vehicles, params.max_requests, current, params.age_weight)
     dl = dict(zip(limits.requests.tolist(), limits.pick_deadline.tolist(), strict=True))
     col = {q: c for c, q in enumerate(limits.requests.tolist())}
+    phi = np.array([state.waiting[int(q)].request_time for q in limits.requests], dtype=np.float64)
+    penalty = objective.mu_w * (params.unassigned_s + (1.0 + params.age_weight) * (t - phi))
+    value = dict(zip(limits.requests.tolist(), penalty.tolist(), strict=True))
     out = []
     for j in sorted(state.vehicles):
         drops = drop_list(plans[j])
@@ -382,9 +385,7 @@ def build_batch(state: StateView, plans: Mapping[int, Plan], objective: Objectiv
         ix = np.array([col[q] for q in qs], dtype=np.int64)
         out.append(vehicle_trips(state, j, drops, qs, dl, rr[np.ix_(ix, ix)], objective,
                                  max_delay_s=params.max_delay_s, exact_size=params.exact_size,
-                                 max_trips=params.max_trips))
-    phi = np.array([state.waiting[int(q)].request_time for q in limits.requests], dtype=np.float64)
-    penalty = objective.mu_w * (params.unassigned_s + (1.0 + params.age_weight) * (t - phi))
+                                 max_trips=params.max_trips, value=value))
     table = trip_table(out, limits.requests, penalty)
     return Batch(table, tuple(out), tuple(int(q) for q in limits.requests[limits.relaxed]),
                  sum(len(v) for v in cands.values()), int(rr.sum()) // 2)

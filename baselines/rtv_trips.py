@@ -22,7 +22,9 @@ by its deadline ``L_q`` and every rider's drop ``i`` by its deadline ``D_i`` (:c
   ``k−1`` is inserted at every position of that sub-trip's best plan (insertion, not exact).
   Ties go to the first order in that enumeration (picks in lexicographic order, earliest interleaving).
 * **Budget.** At most ``max_trips`` trips of size ≥ 2 per vehicle: at each size the feasible trips are
-  kept cheapest first (ties by request ids) until the budget is spent; the rest are counted as cut and
+  kept by least ``J − Σ_{r∈T} value_r`` first (``value`` the ILP's cost of leaving a request out, so
+  the trips the ILP would gain most from; ties by request ids) until the budget is spent; the rest are
+  counted as cut and
   no larger trip of that vehicle is generated.
 
 Everything is vectorized per vehicle and trip size over :func:`baselines.insertion.evaluate`, with the
@@ -218,12 +220,13 @@ def vehicle_trips(
     max_delay_s: float,
     exact_size: int,
     max_trips: int | None,
+    value: Mapping[int, float] | None = None,
 ) -> VehicleTrips:
     """Every trip of ``vehicle`` over the requests ``candidates`` (ascending), built by size.
 
     ``rr[a, b]`` tells whether candidates ``a`` and ``b`` (positions in ``candidates``) share an RR edge;
     ``None`` accepts every pair (the exhaustive check of the tests). ``drops`` are the riders' drops in
-    their current order.
+    their current order. ``value`` (by request, default 0) ranks the trips the budget keeps.
     """
     v = state.vehicles[vehicle]
     cands = [int(q) for q in candidates]
@@ -240,6 +243,7 @@ def vehicle_trips(
     cut = n_cand = n_seq = 0
     budget_hit = False
     left = math.inf if max_trips is None else max_trips
+    worth = np.array([0.0 if value is None else value.get(q, 0.0) for q in cands], dtype=np.float64)
     level: list[tuple[int, ...]] = [(x,) for x in range(m)]
     singles: list[int] = []
     for k in range(1, int(v.capacity) + 1):
@@ -257,8 +261,9 @@ def vehicle_trips(
         idx, cost = best_sequences(table, deadline, seqs)
         feasible = np.flatnonzero(np.isfinite(cost))
         if k >= 2:
-            # Cheapest first, ties by the trip's requests (level is in lexicographic order).
-            feasible = feasible[np.lexsort((feasible, cost[feasible]))]
+            # Most useful to the ILP first, ties by the trip's requests (level is in lexicographic order).
+            net = cost[feasible] - worth[cand[feasible]].sum(axis=1)
+            feasible = feasible[np.lexsort((feasible, net))]
             if len(feasible) > left:
                 cut += int(len(feasible) - left)
                 budget_hit = True
