@@ -178,7 +178,8 @@ def test_rv_caps_keep_the_nearest_and_the_current() -> None:
 
 
 def test_budget_cuts_and_counts() -> None:
-    """With max_trips=1 a vehicle keeps only its cheapest pair, counts the other pairs as cut and stops."""
+    """With max_trips=1 a vehicle keeps only its best pair (cheapest, or of least cost minus value), counts
+    the other pairs as cut and stops."""
     net = line_graph(6)
     s = state(net, [veh(0, 0, capacity=3)], [waiting(1, 1), waiting(2, 2), waiting(3, 3)])
     limits = batch_limits(s, 300.0)
@@ -187,6 +188,10 @@ def test_budget_cuts_and_counts() -> None:
     assert [len(t) for t in full.trips] == [1, 1, 1, 2, 2, 2, 3] and full.cut == 0
     cut = vehicle_trips(s, 0, (), [1, 2, 3], dl, None, ORACLE, max_delay_s=600.0, exact_size=3, max_trips=1)
     assert cut.trips == ((1,), (2,), (3,), (1, 2)) and cut.cut == 2 and cut.budget_hit
+    # Ranked by J minus the requests' value (their c_ko), the pair with the valuable request 3 is kept.
+    kept = vehicle_trips(s, 0, (), [1, 2, 3], dl, None, ORACLE, max_delay_s=600.0, exact_size=3, max_trips=1,
+                         value={1: 0.0, 2: 0.0, 3: 100.0})
+    assert kept.trips[-1] == (1, 3) and kept.cost[-1] == pytest.approx(0.05 * (1 + 3)) and kept.cut == 2
 
 
 def test_insertion_beyond_exact_size() -> None:
