@@ -104,7 +104,7 @@ class RTVParams:
         RV edges kept per vehicle: its nearest requests by direct time (ties by id), besides the
         requests assigned to it, which it always may keep.
     max_trips
-        Budget: trips of size ≥ 2 kept per vehicle, cheapest first; ``none`` for no budget.
+        Budget: trips of size ≥ 2 kept per vehicle, least ``J − Σ c_ko`` first; ``none`` for no budget.
     exact_size
         Trips of up to this many pickups get every stop order; larger ones insertion.
     unassigned_s
