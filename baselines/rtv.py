@@ -16,9 +16,11 @@ may change vehicle) are assigned to vehicles as whole *trips*; riders on board s
 
    solved by HiGHS through ``highspy`` directly, warm-started from the greedy assignment (trips by size
    descending, then cost, then vehicle and request ids, taken while their vehicle and requests are free).
-   ``highspy`` rather than cvxpy: measured on a batch of ``nyc-midtown-1000`` (``benchmarks/bench_rtv.py``
-   ``--ilp``), cvxpy spends most of its time canonicalizing the problem before HiGHS sees it and has no
-   MIP warm start for HiGHS; the model here is already a sparse matrix, so passing it is all that is
+   ``highspy`` rather than cvxpy: on the largest batch of a ``nyc-midtown-1000`` run (6,584 trips,
+   ``benchmarks/bench_rtv.py --ilp``, ``benchmarks/results/rtv_midtown_1000.txt``) highspy took 0.32 s
+   and cvxpy 3.14 s for the same optimum. Both end in the same HiGHS, so the difference is cvxpy's own
+   work of building and canonicalizing the problem, and cvxpy passes HiGHS no MIP start; the model here
+   already is a sparse matrix, so passing it is all that is
    needed. ``solver=cvxpy`` keeps the cvxpy path for that comparison. A solve that fails or stops at
    its time limit falls back to the greedy assignment (``fallback`` in the decision log, counted in
    the run's ``fallbacks``).
