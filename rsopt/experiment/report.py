@@ -83,7 +83,7 @@ def method_table(runs: pd.DataFrame) -> pd.DataFrame:
             v = pd.to_numeric(ok[col], errors="coerce").dropna()
             return float(v.mean()) if len(v) else math.nan
 
-        cohort = bool(pd.to_numeric(g["cohort_size"], errors="coerce").notna().any())
+        cohort = "cohort_size" in g and bool(pd.to_numeric(g["cohort_size"], errors="coerce").notna().any())
         pre = "cohort_" if cohort else ""  # a cohort's W, Y and WS are its own passengers'
         ws = pd.to_numeric(ok[f"{pre}weighted_sum"], errors="coerce").dropna()
         rows.append({
@@ -92,7 +92,8 @@ def method_table(runs: pd.DataFrame) -> pd.DataFrame:
             "Y_min": mean(f"{pre}travel_min" if cohort else "mean_travel_min"),
             "WS": float(ws.mean()) if len(ws) else math.nan,
             "WS_sd": float(ws.std(ddof=1)) if len(ws) > 1 else math.nan,
-            "cohort_size": mean("cohort_size"), "cohort_unserved": mean("cohort_unserved"),
+            "cohort_size": mean("cohort_size") if cohort else math.nan,
+            "cohort_unserved": mean("cohort_unserved") if cohort else math.nan,
             "detour": mean("mean_detour"), "occupancy": mean("occupancy"), "served": mean("served"),
             "waiting_at_end": mean("waiting_at_end"), "empty_km": mean("empty_km"), "decisions": mean("decisions"),
             "ms_median": mean("decision_ms_median"), "ms_p95": mean("decision_ms_p95"),

@@ -39,6 +39,9 @@ OMEGAS = (0.05, 0.5, 0.95)
 #: Which of our methods stands for the paper's RHC and GH: the spec's literal readings, and ours.
 RHC = ("rhc", "rhc-paper")
 GH = ("gh-paper", "gh")
+#: Methods the paper did not have, run beside RHC and GH in the settings of its RHC-versus-GH tables:
+#: the batch trip-vehicle assignment most later papers compare with (``docs/rtv.md``).
+EXTRA = ("rtv",)
 #: The reference of the per-setting tables of the reproduction's report.
 BASELINE = "gh"
 #: The claim "RHC's WS beats GH's by a factor of 1.8-2.5": RHC / GH below 1 / 1.8.
@@ -144,6 +147,8 @@ def plan(quick: bool, seeds: tuple[int, ...] | None = None) -> Experiment:
             wanted[(name, 0.5, m)] = rhc[m]
         for m in GH:
             wanted[(name, 0.5, m)] = gh[m]
+        for m in EXTRA:
+            wanted[(name, 0.5, m)] = variant(m)
     for pair in FLEETS.values():
         for name in pair:
             for m in RHC:
