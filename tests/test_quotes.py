@@ -64,7 +64,7 @@ def test_tables_are_written_and_checked(tmp_path: Path, capsys: pytest.CaptureFi
     text = doc.read_text()
     assert "| `rhc` | **0.705 [0.585, 0.850]** |" in text  # the report's adjusted interval, which clears 1
     assert "| `fh-milp` | 0.863 [0.582, 1.278] |" in text
-    assert "| `fh-milp` | 3 | 50.69 | 2.56 | 0.566 | 13.3 |" in text
+    assert "| `fh-milp` | 3 | 50.69 | 2.56 | 0.5665 | 13.3 |" in text
     assert main(["quote", str(doc)]) == 0
 
 

@@ -13,8 +13,9 @@ What lies between the two comments is written by this module from the records of
 fail when the text says something its records do not (:func:`check`), and ``rsopt quote --write``
 rewrites them. The kinds:
 
-``ratios FOLDER... [baseline=V] [metric=M] [variants=A,B]``
-    a table: one row per variant, one column per setting of the folders, each cell the geometric mean
+``ratios FOLDER... [baseline=V] [metric=M] [variants=A,B] [setting=TEXT] [labels=A,B]``
+    a table: one row per variant, one column per setting of the folders (those whose name contains
+    ``setting``, when given), each cell the geometric mean
     of the per-seed paired ratios to ``baseline`` (default: the sweep's) with its interval adjusted for
     the m comparisons of the folder's family (:func:`rsopt.experiment.report.report_stats`, the numbers
     of its report when ``baseline`` and ``metric`` are the report's), bold where that interval clears 1.
@@ -225,10 +226,14 @@ def _ratios(folders: Sequence[Folder], opts: Mapping[str, str], *, block: bool) 
     for f in folders:
         stats, ref, met = _stats(f, opts.get("baseline"), opts.get("metric"))
         family.append(f"m = {int(stats['m'].iloc[0]) if len(stats) else 0} in `{f.path.name}`")
-        columns += [(s, stats[(stats["setting"] == s) & (stats["ref_setting"] == s)]) for s in f.settings()]
+        columns += [(s, stats[(stats["setting"] == s) & (stats["ref_setting"] == s)])
+                    for s in f.settings(opts.get("setting"))]
     variants = opts["variants"].split(",") if "variants" in opts else list(
         dict.fromkeys(v for _, st in columns for v in st["variant"]))
-    header = ["method", *_labels([s for s, _ in columns])]
+    labels = opts["labels"].split(",") if "labels" in opts else _labels([s for s, _ in columns])
+    if len(labels) != len(columns):
+        raise InputError(f"labels= names {len(labels)} columns; the table has {len(columns)}")
+    header = ["method", *labels]
     rows = []
     for v in variants:
         cells = [f"`{v}`"]
@@ -278,7 +283,7 @@ def _mean(f: Folder, var: str, col: str, opts: Mapping[str, str]) -> str:
 
 
 def _digits(col: str) -> int:
-    return 1 if col.endswith("unserved") else 3 if col.endswith("weighted_sum") else 2
+    return 1 if col.endswith("unserved") else 4 if col.endswith("weighted_sum") else 2
 
 
 def _methods(f: Folder, opts: Mapping[str, str], *, block: bool) -> str:
