@@ -75,6 +75,8 @@ def test_tables_are_written_and_checked(tmp_path: Path, capsys: pytest.CaptureFi
     ("<!-- rsopt quote mean FOLDER rhc no_such_column -->x<!-- rsopt end -->", "runs.csv has no column"),
     ("<!-- rsopt quote ratio FOLDER rhc/gh setting=grid -->x<!-- rsopt end -->", "no setting matches 'grid'"),
     ("<!-- rsopt quote ratios nowhere -->x<!-- rsopt end -->", "holds no comparison"),
+    ("<!-- rsopt quote preface FOLDER -->x<!-- rsopt end -->", "its report has no preface to quote"),
+    ("<!-- rsopt quote ratios FOLDER labels=a,b -->x<!-- rsopt end -->", "labels= names 2 columns; the table has 1"),
 ])
 def test_a_quote_that_cannot_be_read_is_one_line(tmp_path: Path, body: str, message: str) -> None:
     doc = _doc(tmp_path, body)

@@ -25,6 +25,9 @@ rewrites them. The kinds:
     holds, does not hold or inconclusive (:func:`rsopt.experiment.stats.claim_verdict`).
 ``mean FOLDER VARIANT COLUMN [setting=TEXT] [digits=N]``
     the mean over seeds of one column of ``runs.csv`` for one variant.
+``preface FOLDER``
+    the preface of the folder's report, as the report has it (``rsopt reproduce``: the paper's tables
+    beside ours and every claim decided), headings one level down.
 ``methods FOLDER [setting=TEXT] [columns=A,B]``
     a table of the means over seeds of ``columns`` per variant (default: the cohort's W, Y, WS and
     passengers left unserved).
@@ -70,6 +73,8 @@ class Folder:
     metric: str
     #: The comparisons the report's preface adds to its family (``rsopt reproduce``'s claims).
     extra: tuple[Comparison, ...] = ()
+    #: The report's preface (``rsopt reproduce``'s paper tables and claims), if it has one.
+    preface: Preface | str | None = None
 
     @classmethod
     def load(cls, path: Path) -> Folder:
@@ -84,7 +89,7 @@ class Folder:
         preface = preface_from_json(meta.get("preface"))
         extra = tuple(preface.comparisons(runs)) if isinstance(preface, Preface) else ()
         return cls(path, runs, doc.get("settings", {}).get("baseline"), str(meta.get("metric") or DEFAULT_METRIC),
-                   extra)
+                   extra, preface)
 
     def settings(self, part: str | None = None) -> list[str]:
         names = list(dict.fromkeys(self.runs["setting"]))
@@ -145,11 +150,13 @@ def render(q: Quote, load: Callable[[Path], Folder]) -> str:
             return _ratio(load(base / pos[0]), pos[1], opts)
         if kind == "mean" and len(pos) == 3:
             return _mean(load(base / pos[0]), pos[1], pos[2], opts)
+        if kind == "preface" and len(pos) == 1:
+            return _preface(load(base / pos[0]))
         if kind == "methods" and len(pos) == 1:
             return _methods(load(base / pos[0]), opts, block=q.body.startswith("\n"))
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
-    raise InputError(f"{where}: cannot read the quote {q.args!r} (kinds: ratios, ratio, mean, methods)")
+    raise InputError(f"{where}: cannot read the quote {q.args!r} (kinds: ratios, ratio, mean, methods, preface)")
 
 
 def check(docs: Sequence[Path], load: Callable[[Path], Folder] | None = None) -> list[str]:
@@ -280,6 +287,15 @@ def _column_mean(f: Folder, setting: str, var: str, col: str) -> float:
 
 def _mean(f: Folder, var: str, col: str, opts: Mapping[str, str]) -> str:
     return _f(_column_mean(f, f.setting(opts.get("setting")), var, col), int(opts.get("digits", "2")))
+
+
+def _preface(f: Folder) -> str:
+    """The preface of the folder's report as its report gives it (``rsopt reproduce``: the paper's tables
+    beside ours and the claims, decided in the report's family), its headings one level down."""
+    if not isinstance(f.preface, Preface):
+        raise InputError("its report has no preface to quote")
+    text = f.preface.text(f.runs, report_stats(f.runs, f.baseline, f.extra, metric=f.metric))
+    return "\n" + re.sub(r"^(#+) ", r"#\1 ", text.strip(), flags=re.M) + "\n"
 
 
 def _digits(col: str) -> int:
