@@ -299,7 +299,8 @@ def _solve_highspy(mat: sp.csc_matrix, cost: np.ndarray, lower: np.ndarray, uppe
     h.setOptionValue("time_limit", float(time_limit_s))
     h.setOptionValue("mip_rel_gap", 0.0)
     h.setOptionValue("mip_abs_gap", 0.0)
-    h.setOptionValue("threads", 1)
+    # No "threads" option: HiGHS's thread scheduler is global to the process and set by the first solve;
+    # asking another count later makes run() fail (status "Not Set"), e.g. after fh-milp's cvxpy solves.
     h.setOptionValue("random_seed", 0)
     lp = highspy.HighsLp()
     lp.num_col_, lp.num_row_ = mat.shape[1], mat.shape[0]
@@ -329,7 +330,7 @@ def _solve_cvxpy(mat: sp.csc_matrix, cost: np.ndarray, lower: np.ndarray, upper:
     x = cp.Variable(mat.shape[1], boolean=True)
     problem = cp.Problem(cp.Minimize(cost @ x), [mat @ x >= lower, mat @ x <= upper])
     problem.solve(solver=cp.HIGHS, mip_rel_gap=0.0, mip_abs_gap=0.0, time_limit=float(time_limit_s),
-                  threads=1, output_flag=False)
+                  output_flag=False)
     status = _CVXPY_STATUS.get(problem.status, SolveStatus.ERROR)
     return (None if x.value is None else np.asarray(x.value)), status, str(problem.status)
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import itertools
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -457,3 +459,23 @@ def test_check_method_passes_under_both_engines() -> None:
     results = check_method("rtv")
     assert not [r.line() for r in results if r.status is Status.FAIL]
     assert any(r.case.startswith("builtin") and r.status is Status.OK for r in results)
+
+
+def test_highspy_solves_after_another_highs_user_in_the_process() -> None:
+    """HiGHS's thread scheduler is global to a process: rtv must solve after a cvxpy HiGHS solve with
+    the default threads (as when fh-milp ran first in the same sweep worker), in a fresh process."""
+    code = """
+import cvxpy as cp, numpy as np
+x = cp.Variable(3, boolean=True)
+cp.Problem(cp.Minimize(np.array([1.0, 2.0, 3.0]) @ x), [cp.sum(x) >= 1]).solve(solver=cp.HIGHS)
+from test_rtv import ORACLE, random_params, random_state
+from baselines.rtv import build_batch, solve_ilp
+rng = np.random.default_rng(5)
+s = random_state(rng)
+table = build_batch(s, {j: v.plan for j, v in s.vehicles.items()}, ORACLE, random_params(rng)).table
+print(solve_ilp(table, solver="highspy", scale=0.05).status.value)
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).parent)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "optimal"

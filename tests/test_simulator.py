@@ -132,10 +132,16 @@ class _DropAfterPick:
         return Decision(controls)
 
 
-def test_random_control_keeps_every_invariant() -> None:
-    """Random networks, fleets, demand and arbitrary valid controls: 100,000+ events with checks on."""
+@pytest.mark.parametrize(("seeds", "events"), [
+    pytest.param(range(12), 25_000, id="12-seeds"),
+    pytest.param(range(48), 100_000, id="48-seeds", marks=pytest.mark.slow),
+])
+def test_random_control_keeps_every_invariant(seeds: range, events: int) -> None:
+    """Random networks, fleets, demand and arbitrary valid controls, with checks on: 12 seeds (every
+    combination of the seed's network kind, leaving vehicles and speed noise, twice) in the default run,
+    48 seeds and 100,000+ events in the slow one."""
     total = 0
-    for seed in range(48):
+    for seed in seeds:
         rng = np.random.default_rng(seed)
         net = grid_network(int(rng.integers(2, 6)), int(rng.integers(2, 6)), float(rng.uniform(50, 200))) \
             if seed % 2 == 0 else manhattan_grid(int(rng.integers(2, 5)), int(rng.integers(2, 6)))
@@ -147,7 +153,7 @@ def test_random_control_keeps_every_invariant() -> None:
         ev = res.events
         total += len(ev)
         _check_log(res)
-    assert total >= 100_000, total
+    assert total >= events, total
 
 
 def _check_log(res) -> None:
