@@ -30,7 +30,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
-from baselines.insertion import evaluate, fill, insert_drop, interleavings, missing_drops, stop_table
+from baselines.insertion import changed_plans, evaluate, fill, insert_missing_drops, interleavings, stop_table
 from rsopt.core.errors import InputError
 from rsopt.core.model import Decision, Event, Objective, Plan, RunSetup, StateView, Stop, StopKind, round_time
 from rsopt.core.native import start_highs_quietly
@@ -337,17 +337,12 @@ class FixedHorizonMilpPolicy:
         obj = self._objective
         t = float(state.time)
         plans = {j: v.plan for j, v in state.vehicles.items()}
-        drops = 0
-        for j, i in missing_drops(state, plans):
-            ins = insert_drop(state, j, plans[j], i, obj)
-            plans[j] = (*plans[j][: ins.position], Stop.drop(i), *plans[j][ins.position :])
-            drops += 1
+        drops, _ = insert_missing_drops(state, plans, obj)
 
         if not self._is_epoch(t):
             if not drops:
                 return None
-            controls = {j: p for j, p in plans.items() if p != state.vehicles[j].plan}
-            return Decision(controls=controls, kind="insert-drop", stats={"drops_inserted": drops})
+            return Decision(controls=changed_plans(state, plans), kind="insert-drop", stats={"drops_inserted": drops})
 
         start = _time.perf_counter()
         columns = build_columns(state, plans, obj, self.config)
@@ -362,14 +357,14 @@ class FixedHorizonMilpPolicy:
             self._faults += 1  # the first is a warning, the rest are counted in the summary
             log.log(logging.WARNING if self._faults == 1 else logging.INFO,
                     "fh-milp at t=%g: %s; every vehicle keeps its current plan", t, fault)
-            controls = {j: p for j, p in plans.items() if p != state.vehicles[j].plan}
+            controls = changed_plans(state, plans)
             return Decision(controls=controls, wake_at=self._next_epoch, kind="periodic",
                             stats={"columns_built": len(columns), "build_s": build_s, "waiting": len(state.waiting),
                                    "drops_inserted": drops, "fallback": "keep", "fault": fault})
         new_plans = {j: drop_list(p) for j, p in plans.items()}
         for k in choice.chosen:
             new_plans[int(columns.vehicle[k])] = columns.plans[k]
-        controls = {j: p for j, p in new_plans.items() if p != state.vehicles[j].plan}
+        controls = changed_plans(state, new_plans)
         stats: dict[str, Any] = {
             "columns": choice.columns,
             "columns_built": len(columns),

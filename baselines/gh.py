@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 
 from baselines.insertion import (
+    changed_plans,
     cheapest_insertion,
     first_minimum,
-    insert_drop,
-    missing_drops,
+    insert_missing_drops,
     stop_table,
 )
 from rsopt.core.errors import InputError
@@ -196,14 +196,10 @@ class GreedyInsertionPolicy:
             raise InputError("gh: decide() called before start()")
         obj = self._objective
         plans = {j: v.plan for j, v in state.vehicles.items()}
-        drops = picks = retried = queued = evaluated = 0
+        picks = retried = queued = 0
 
         # π: the destination is now known; insert the drop into the remaining sequence.
-        for j, i in missing_drops(state, plans):
-            ins = insert_drop(state, j, plans[j], i, obj)
-            plans[j] = (*plans[j][: ins.position], Stop.drop(i), *plans[j][ins.position :])
-            drops += 1
-            evaluated += ins.evaluated
+        drops, evaluated = insert_missing_drops(state, plans, obj)
 
         # The queue holds only requests still waiting; earlier ones are retried first (FIFO).
         self._queue = [i for i in self._queue if i in state.waiting]
@@ -236,7 +232,7 @@ class GreedyInsertionPolicy:
 
         if not (new or retried or drops):
             return None
-        controls = {j: p for j, p in plans.items() if p != state.vehicles[j].plan}
+        controls = changed_plans(state, plans)
         kind = "insert-pick" if new else ("retry" if retried else "insert-drop")
         return Decision(
             controls=controls,

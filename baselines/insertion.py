@@ -364,6 +364,23 @@ def cheapest_insertion(
     return Insertion(position=first + k, delta=float(delta[k]), sequence=seqs[k], evaluated=len(delta))
 
 
+def insert_missing_drops(state: StateView, plans: dict[int, Plan], objective: Objective) -> tuple[int, int]:
+    """Insert, in ``plans`` itself, the drop of every passenger of :func:`missing_drops` at its cheapest
+    position (:func:`insert_drop`); return the drops inserted and the insertions evaluated."""
+    drops = evaluated = 0
+    for j, i in missing_drops(state, plans):
+        ins = insert_drop(state, j, plans[j], i, objective)
+        plans[j] = (*plans[j][: ins.position], Stop.drop(i), *plans[j][ins.position :])
+        drops += 1
+        evaluated += ins.evaluated
+    return drops, evaluated
+
+
+def changed_plans(state: StateView, plans: Mapping[int, Plan]) -> dict[int, Plan]:
+    """The plans that differ from the vehicles' current ones: the controls of a decision."""
+    return {j: p for j, p in plans.items() if p != state.vehicles[j].plan}
+
+
 def missing_drops(state: StateView, plans: Mapping[int, Plan]) -> list[tuple[int, int]]:
     """``(vehicle, passenger)`` for every passenger on board whose drop is not in the vehicle's plan.
 

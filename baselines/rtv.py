@@ -56,7 +56,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linear_sum_assignment
 
-from baselines.insertion import insert_drop, missing_drops
+from baselines.insertion import changed_plans, insert_missing_drops
 from baselines.rtv_trips import VehicleTrips, batch_limits, drop_list, rr_edges, rv_candidates, vehicle_trips
 from rsopt.core.errors import InputError
 from rsopt.core.model import Decision, Event, Objective, Plan, RunSetup, StateView, Stop, StopKind, round_time
@@ -445,16 +445,11 @@ class RTVPolicy:
         obj = self._objective
         t = float(state.time)
         plans = {j: v.plan for j, v in state.vehicles.items()}
-        drops = 0
-        for j, i in missing_drops(state, plans):
-            ins = insert_drop(state, j, plans[j], i, obj)
-            plans[j] = (*plans[j][: ins.position], Stop.drop(i), *plans[j][ins.position:])
-            drops += 1
+        drops, _ = insert_missing_drops(state, plans, obj)
         if self._next is not None and t < self._next - 1e-6:
             if not drops:
                 return None
-            controls = {j: p for j, p in plans.items() if p != state.vehicles[j].plan}
-            return Decision(controls=controls, kind="insert-drop", stats={"drops_inserted": drops})
+            return Decision(controls=changed_plans(state, plans), kind="insert-drop", stats={"drops_inserted": drops})
 
         self._next = round_time(t + self.params.batch_s)
         start = _time.perf_counter()
@@ -482,7 +477,7 @@ class RTVPolicy:
         unassigned = [q for q in table.requests.tolist() if q not in served]
         moved = rebalance(state, new_plans, unassigned) if self.params.rebalance else {}
         new_plans.update(moved)
-        controls = {j: p for j, p in new_plans.items() if p != state.vehicles[j].plan}
+        controls = changed_plans(state, new_plans)
 
         riders = {i for vt in batch.vehicles for i in vt.relaxed_riders}
         cut = sum(vt.cut for vt in batch.vehicles)
