@@ -48,7 +48,7 @@ from typing import Any
 import pandas as pd
 
 from rsopt.core.errors import InputError
-from rsopt.experiment.report import report_stats, versus_verdict
+from rsopt.experiment.report import md_table, report_stats, versus_verdict
 from rsopt.experiment.stats import DEFAULT_METRIC, Comparison, claim_verdict, metric_name
 from rsopt.experiment.store import SweepStore, finished_records
 from rsopt.experiment.sweep import Preface, preface_from_json, read_sweep_doc, spec_from_json, tables
@@ -253,8 +253,7 @@ def _ratios(folders: Sequence[Folder], opts: Mapping[str, str], *, block: bool) 
             text = _cell(r)
             cells.append(f"**{text}**" if versus_verdict(r) != "inconclusive" else text)
         rows.append(cells)
-    table = "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-                      + ["| " + " | ".join(c) + " |" for c in rows])
+    table = md_table(header, rows)
     caption = (f"Paired ratio of {metric_name(met)} to `{ref}`, seed by seed: geometric mean [interval adjusted "
                f"for the m comparisons of its family: {', '.join(family)}]; bold where the adjusted interval "
                "clears 1.")
@@ -310,6 +309,5 @@ def _methods(f: Folder, opts: Mapping[str, str], *, block: bool) -> str:
     for v in dict.fromkeys(f.runs[f.runs["setting"] == s]["variant"]):
         n = int(((f.runs["setting"] == s) & (f.runs["variant"] == v)).sum())
         rows.append([f"`{v}`", str(n), *[_f(_column_mean(f, s, v, c), _digits(c)) for c in cols]])
-    table = "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-                      + ["| " + " | ".join(c) + " |" for c in rows])
+    table = md_table(header, rows)
     return f"\n{table}\n" if block else table

@@ -109,7 +109,8 @@ def _f(x: Any, nd: int = 3) -> str:
     return f"{x:.{nd}f}"
 
 
-def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+def md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A Markdown table: the header, its rule, one line per row (the one table writer of the reports)."""
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines)
@@ -180,14 +181,14 @@ def setting_sections(runs: pd.DataFrame, baseline: str | None, fig_dir: str | No
                          "same for every method of a seed); a cohort passenger still waiting or riding when the "
                          "drain limit ends the run counts in 'unserved', with times censored there (lower "
                          "bounds).\n")
-            parts.append(_md_table(
+            parts.append(md_table(
                 ["method", "ok/runs", "cohort", "unserved", "W (min)", "Y (min)", "WS", "WS sd", "detour",
                  "occupancy", "served", "waiting at end", "empty km"],
                 [[r.variant, f"{r.ok}/{r.runs}", _f(r.cohort_size, 1), _f(r.cohort_unserved, 1), _f(r.W_min, 2),
                   _f(r.Y_min, 2), _f(r.WS, 4), _f(r.WS_sd, 4), _f(r.detour, 2), _f(r.occupancy, 2),
                   _f(r.served, 1), _f(r.waiting_at_end, 1), _f(r.empty_km, 1)] for r in m.itertuples()]))
         else:
-            parts.append(_md_table(
+            parts.append(md_table(
                 ["method", "ok/runs", "W (min)", "Y (min)", "WS", "WS sd", "detour", "occupancy", "served",
                  "waiting at end", "empty km"],
                 [[r.variant, f"{r.ok}/{r.runs}", _f(r.W_min, 2), _f(r.Y_min, 2), _f(r.WS, 4), _f(r.WS_sd, 4),
@@ -201,7 +202,7 @@ def setting_sections(runs: pd.DataFrame, baseline: str | None, fig_dir: str | No
                 parts.append("\n" + versus_table(here, baseline, metric))
         parts.append("\nDecision wall time (ms; mean over runs of each run's median and p95, max over runs) and "
                      "run wall time (s):\n")
-        parts.append(_md_table(
+        parts.append(md_table(
             ["method", "decisions", "median", "p95", "max", "run wall s"],
             [[r.variant, _f(r.decisions, 0), _f(r.ms_median, 2), _f(r.ms_p95, 2), _f(r.ms_max, 1), _f(r.wall_s, 1)]
              for r in m.itertuples()]))
@@ -233,7 +234,7 @@ def versus_table(rows: pd.DataFrame, baseline: str, metric: str = DEFAULT_METRIC
                       _interval(r["adj_low"], r["adj_high"]), _f(r["ratio_mean"]),
                       f"{r['below']} / {r['above']} / {r['equal']}", _p(r["p"]), _p(r["p_holm"]), verdict,
                       _seeds(seeds_needed(r)) if verdict == "inconclusive" else ""])
-    return caption + "\n" + _md_table(
+    return caption + "\n" + md_table(
         ["method", "pairs", "geometric mean", "95% interval", f"adjusted (m = {mm})", "mean ratio",
          "better / worse / equal", "p", "Holm p", "verdict", "seeds to resolve"], cells)
 

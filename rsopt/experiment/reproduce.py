@@ -21,7 +21,7 @@ import pandas as pd
 
 from rsopt.core.methods import Variant, variant
 from rsopt.engines.base import RunOptions
-from rsopt.experiment.report import report_stats
+from rsopt.experiment.report import md_table, report_stats
 from rsopt.experiment.spec import Experiment, RunSpec, setting_name
 from rsopt.experiment.stats import (
     DEFAULT_METRIC,
@@ -239,7 +239,7 @@ def paper_report(runs: pd.DataFrame, quick: bool, stats: pd.DataFrame | None = N
                          _f(pr.occ), _f(pr.WS, 3), f"`{m}`", _f(_mean(runs, key, m, "mean_wait_min")),
                          _f(_mean(runs, key, m, "mean_travel_min")), _f(_mean(runs, key, m, "occupancy")),
                          _f(_mean(runs, key, m, "weighted_sum"), 3)])
-    out.append(_table(header, rows))
+    out.append(md_table(header, rows))
     out += ["", "### T9: execution time", "",
             "The paper's total execution time per run against our whole-run wall time (simulation and "
             "controller) and the controller's wall time per decision (median and p95 of each run), mean over "
@@ -254,7 +254,7 @@ def paper_report(runs: pd.DataFrame, quick: bool, stats: pd.DataFrame | None = N
             rows.append([st[name].about, f"`{m}`", _f(paper_s, 0), _f(float(g["wall_s"].mean()), 1),
                          _f(float(pd.to_numeric(g["decision_ms_median"]).mean()), 2),
                          _f(float(pd.to_numeric(g["decision_ms_p95"]).mean()), 2)])
-    out.append(_table(["setting", "method", "paper s", "our run wall s", "decision ms median", "p95"], rows))
+    out.append(md_table(["setting", "method", "paper s", "our run wall s", "decision ms median", "p95"], rows))
     out += ["", "## The paper's claims, checked", ""]
     out += claims(runs, st, stats, metric)
     return "\n".join(out)
@@ -347,7 +347,7 @@ def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | Non
         v = _verdict(row, cut, "below")
         rows.append([table, st[setting].about, f"`{r}` / `{g}`", _ratio_text(row), _adjusted_text(row), v,
                      _to_resolve([(row, cut, v)])])
-    lines.append(_table(["table", "setting", "ratio", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
+    lines.append(md_table(["table", "setting", "ratio", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
                          "seeds to resolve"], rows))
     for what, col in RISES:
         lines += ["", f"**{what}** (T1, T4, T6): means at ω = 0.05 / 0.5 / 0.95, and the paired ratios of the "
@@ -363,7 +363,7 @@ def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | Non
             rows.append([table, st[setting].about, f"`{meth}`", " / ".join(_f(v) for v in vals),
                          *(f"{_ratio_text(x)} {_adjusted_text(x)}" for x in step_rows), all_hold(verdicts),
                          _to_resolve([(x, 1.0, v) for x, v in zip(step_rows, verdicts, strict=True)])])
-        lines.append(_table(["table", "setting", "method", "means", "ω 0.5 / 0.05 [95%] [adjusted]",
+        lines.append(md_table(["table", "setting", "method", "means", "ω 0.5 / 0.05 [95%] [adjusted]",
                              "ω 0.95 / 0.5 [95%] [adjusted]", "claim", "seeds to resolve"], rows))
     lines += ["", f"**More vehicles lower {name}** (T3, T8): paired ratio {name}(more vehicles) / {name}(fewer), "
               "same seeds (threshold: below 1).", ""]
@@ -375,11 +375,8 @@ def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | Non
         v = _verdict(row, 1.0, "below")
         rows.append([table, f"{st[many].about} vs {st[few].about}", f"`{meth}`", _ratio_text(row),
                      _adjusted_text(row), v, _to_resolve([(row, 1.0, v)])])
-    lines.append(_table(["table", "settings", "method", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
+    lines.append(md_table(["table", "settings", "method", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
                          "seeds to resolve"], rows))
     return lines
 
 
-def _table(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
