@@ -21,7 +21,7 @@ class NearestPolicy:
     node_arrival_epochs = False
 
     def start(self, setup: RunSetup) -> None:
-        self._net = setup.network
+        pass
 
     def decide(self, state: StateView, events: Sequence[Event]) -> Decision | None:
         controls: dict[int, Plan] = {}
@@ -36,7 +36,7 @@ class NearestPolicy:
         if not idle or not queue:
             return Decision(controls, kind="nearest") if controls else None
         # One matrix of distances, then a greedy first-come-first-served sweep.
-        d = self._net.distance_matrix([state.vehicles[j].position for j in idle],
+        d = state.network.distance_matrix([state.vehicles[j].position for j in idle],
                                       [state.waiting[i].origin for i in queue])
         free = np.ones(len(idle), dtype=bool)
         for col, i in enumerate(queue):

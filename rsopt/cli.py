@@ -32,7 +32,7 @@ from rsopt.core.instances import custom_instance, get_instance, instance_names
 from rsopt.core.methods import method_names
 from rsopt.core.model import Objective
 from rsopt.core.records import EndKind, EndReason
-from rsopt.engines.base import MEASURES, RunOptions
+from rsopt.engines.base import MEASURES, RunOptions, load_engine
 from rsopt.experiment.spec import OPTION_FLAGS, Experiment, InstanceRef, check_baseline
 
 if TYPE_CHECKING:
@@ -73,13 +73,33 @@ def _run_options(args: argparse.Namespace) -> RunOptions:
         vehicles=args.vehicles, capacity=args.capacity, rate_per_min=args.rate, end_time_s=args.end_time,
         deliveries=args.deliveries, warmup_s=args.warmup, speed_factor_sigma=args.speed_factor_sigma,
         check=args.check, engine=args.engine, engine_options=_engine_options(args),
-        measure=args.measure, window_s=args.window, drain_s=args.drain,
+        measure=args.measure, window_s=args.window, drain_s=args.drain, travel_times=args.travel_times,
     )
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from rsopt.experiment.calibrate import calibrate, write_calibration
+
+    if not args.out.strip():
+        raise InputError("--out is empty: give a CSV file for the times")
+    out = Path(args.out)
+    if out.is_dir():
+        raise InputError(f"--out {args.out!r} is a folder: give a CSV file for the times")
+    opts = _run_options(args)
+    load_engine(opts.engine).check(opts)
+    instance = _load_instance(args)
+    print(f"rsopt: calibrating {instance.name} with {args.method} in engine {opts.engine}, seed {args.seed}",
+          file=sys.stderr)
+    cal = calibrate(instance, args.method, seed=args.seed, omega=args.omega, opts=opts, bin_s=args.bin)
+    write_calibration(out, cal)
+    print(f"{instance.name}: {cal.describe()}")
+    print(f"wrote {out}")
+    return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from rsopt.core.methods import make_policy, parse_variant
-    from rsopt.engines.base import load_engine, stop_rule
+    from rsopt.engines.base import stop_rule
     from rsopt.experiment.files import check_out, prepare_out
     from rsopt.experiment.progress import RunProgress
     from rsopt.experiment.runner import run_policy, write_run
@@ -457,11 +477,16 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="how long after the window a cohort run waits for its passengers at most (default 7200)")
     p.add_argument("--speed-factor-sigma", type=float, default=0.0,
                    help="per-edge speed factor N(1, sigma) clipped to [0.8, 1.2] (default 0: free flow)")
+    p.add_argument("--travel-times", default="free", metavar="MODEL",
+                   help="the travel times every method plans on: free (default: length over the nominal speed), "
+                   "file:PATH (per-edge times, per time bin, CSV or SUMO edgeData, as rsopt calibrate writes) "
+                   "or online[:refresh_s=S+prior_weight=N+window_s=S+prior=PATH] (learned from the run's "
+                   "traversals); docs/traveltimes.md")
     p.add_argument("--engine", default="builtin", help="what moves the vehicles: builtin (default) or sumo")
     # Engine settings (docs/sumo.md): passed to the engine as RunOptions.engine_options.
     p.add_argument("--engine-option", action="append", default=[], metavar="NAME=VALUE",
-                   help="an engine setting, repeatable (sumo: step_s, pickup_dwell_s, dropoff_dwell_s, turns, "
-                        "max_steps, keep_dir)")
+                   help="an engine setting, repeatable (builtin: move_times=PATH; sumo: step_s, pickup_dwell_s, "
+                        "dropoff_dwell_s, turns, max_steps, keep_dir)")
     p.add_argument("--check", action="store_true", help="assert the simulation invariants at every event")
 
 
@@ -579,6 +604,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pack", action="store_true",
                    help="then gzip the passengers files, for a folder kept in a repository (still readable)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("calibrate", help="measure per-edge travel times in a run, for --travel-times file:PATH",
+                       description="Run a simple dispatcher on an instance (in SUMO by default) and write the "
+                       "per-edge, per-bin times its vehicles drove as a CSV (edge, from_s, to_s, time_s, n) that "
+                       "--travel-times file:PATH and --engine-option move_times=PATH read (docs/traveltimes.md).")
+    p.add_argument("--instance", help="a shipped instance (see `rsopt instances`)")
+    p.add_argument("--network", help="your own SUMO (.net.xml[.gz]) or OpenStreetMap (.osm[.xml][.gz]) file")
+    p.add_argument("--trips", help="your own TLC-style trip CSV, matched to --network")
+    p.add_argument("--method", default="gh", help="the dispatcher whose vehicles measure the network (default gh)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the demand and the fleet (default 1)")
+    p.add_argument("--omega", type=float, default=0.5, help="the method's omega (default 0.5)")
+    p.add_argument("--bin", type=float, default=900.0, metavar="SECONDS",
+                   help="width of the time bins (default 900)")
+    p.add_argument("--out", required=True, help="the CSV to write")
+    _add_run_options(p)
+    p.set_defaults(func=cmd_calibrate, engine="sumo")
 
     p = sub.add_parser("quote", help="check (or rewrite) the numbers Markdown files quote from sweep records",
                        description="Every '<!-- rsopt quote KIND FOLDER ... -->TEXT<!-- rsopt end -->' of the files "

@@ -150,6 +150,7 @@ def summarize(result: RunResult, passengers: pd.DataFrame | None = None) -> dict
         "decisions": int(len(d)),
         "events": n_events,
         "fallbacks": fallbacks,
+        "travel": {k: v for k, v in result.travel.items() if k != "refresh_wall_s"},
         "notes": list(result.notes) + ([_fallback_note(d)] if fallbacks else []),
         "wall": {
             "run_s": result.wall_s,
@@ -159,6 +160,7 @@ def summarize(result: RunResult, passengers: pd.DataFrame | None = None) -> dict
             "decision_p95_ms": float(np.percentile(wall, 95) * 1e3) if len(wall) else None,
             "decision_max_ms": float(wall.max() * 1e3) if len(wall) else None,
             "events_per_s": n_events / result.wall_s if result.wall_s > 0 else None,
+            "travel_refresh_s": result.travel.get("refresh_wall_s"),
         },
     }
 

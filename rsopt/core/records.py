@@ -211,6 +211,11 @@ class RunResult:
     #: The method's full settings and the engine, filled in by the runner (recorded in summary.json).
     method_parameters: dict[str, Any] = field(default_factory=dict)
     engine: str = "builtin"
+    #: The travel-time model's facts and the prediction errors (``rsopt.core.traveltimes``,
+    #: ``rsopt.engines.predict``).
+    travel: dict[str, Any] = field(default_factory=dict)
+    #: Every whole-edge traversal the engine reported (vehicle, edge id, enter and leave times).
+    traversals: pd.DataFrame | None = None
 
 
 __all__ = ["DECISION_COLUMNS", "EVENT_COLUMNS", "EVENT_NAMES", "EndKind", "EndReason", "InvariantError", "Monitor",

@@ -17,6 +17,7 @@ from rsopt.core.errors import InputError
 from rsopt.core.instances import InstanceLike
 from rsopt.core.model import Fleet, Objective, Policy, Requests
 from rsopt.core.records import Monitor, RunResult, StopRule
+from rsopt.core.traveltimes import parse_travel_times
 
 ENGINE_GROUP = "rsopt.engines"
 #: Bounds of the run options: far beyond any experiment of the paper, and small enough that a typo
@@ -56,6 +57,9 @@ class RunOptions:
     window_s: float | None = None
     #: Seconds after the window the cohort rule waits for the cohort at most (default 2 h).
     drain_s: float | None = None
+    #: The travel-time model every method plans on: ``free``, ``file:PATH`` or ``online[:...]``
+    #: (:mod:`rsopt.core.traveltimes`).
+    travel_times: str = "free"
 
     def __post_init__(self) -> None:
         # Messages name the field (``vehicles 0: ...``, InputError.param); the CLI says its flag instead.
@@ -105,6 +109,9 @@ class RunOptions:
         if not (math.isfinite(self.speed_factor_sigma) and self.speed_factor_sigma >= 0):
             raise InputError(f"speed_factor_sigma {self.speed_factor_sigma} is not a number >= 0",
                              param="speed_factor_sigma")
+        if not isinstance(self.travel_times, str):
+            raise InputError(f"travel_times {self.travel_times!r} is not a text", param="travel_times")
+        parse_travel_times(self.travel_times)
         self._check_measure()
 
     def _check_measure(self) -> None:

@@ -55,6 +55,7 @@ from rsopt.core.records import (
     RunResult,
     StopRule,
 )
+from rsopt.core.traveltimes import EdgeTimes, TravelModel, TravelTimeSpec, read_times
 from rsopt.engines.base import RunOptions
 from rsopt.engines.contract import (
     Tally,
@@ -64,6 +65,7 @@ from rsopt.engines.contract import (
     short_note,
     validate_decision,
 )
+from rsopt.engines.predict import Predictions
 
 
 # ------------------------------------------------------------------------------------ internal state
@@ -75,6 +77,7 @@ class _Route:
     speed: list[float]  # m/s on each segment
     t0: float
     target: Point
+    reported: int = 0  # segments before this one were handed to the travel model as traversals
 
 
 @dataclass
@@ -117,6 +120,8 @@ class Simulator:
         speed_factor_sigma: float = 0.0,
         dest_known_at_request: bool = False,
         monitor: Monitor | None = None,
+        travel: TravelModel | None = None,
+        move: EdgeTimes | None = None,
     ) -> None:
         if not speed_factor_sigma >= 0:
             raise InputError(f"speed factor sigma {speed_factor_sigma!r} is not >= 0")
@@ -136,6 +141,11 @@ class Simulator:
         else:
             f = np.ones(network.n_edges)
         self.edge_factor = f
+        #: What the methods plan on (free flow unless given), and what moves the vehicles: their speed,
+        #: or the seconds per edge of ``move`` (a times file, scaled by ``speed / v_ref``).
+        self.travel = travel if travel is not None else TravelModel(TravelTimeSpec(), network, fleet.speed)
+        self.move = move
+        self.predictions = Predictions(self.travel)
         self._validate_inputs()
 
     def _validate_inputs(self) -> None:
@@ -189,7 +199,8 @@ class Simulator:
                 self._push(leaves[j], EventKind.LEAVE, ("leave", j))
         for i in range(len(self.requests)):
             self._push(self.requests.time[i], EventKind.REQUEST, ("request", i))
-        self.policy.start(RunSetup(self.net, self.fleet, self.objective.planning(), self.dest_known, self.seed))
+        self.policy.start(RunSetup(self.travel.network_at(0.0), self.fleet, self.objective.planning(),
+                                   self.dest_known, self.seed))
 
         end_reason, stopped = run_loop(self._loop, lambda: self._now)
         notes += stopped
@@ -202,12 +213,18 @@ class Simulator:
             pos, odo = self._position(v, end_t)
             self._log.append((end_t, "end", v.id, -1, pos.node, pos.edge, pos.offset, len(v.onboard), odo))
         measured = self._tally.measured(self.sigma)
+        for v in self.veh:
+            self._report(v, end_t)
+        if self.move is not None or not self.travel.identity:
+            notes += self.travel.notes() + self.predictions.notes()
         events = pd.DataFrame(self._log, columns=EVENT_COLUMNS)
         return RunResult(
             events=events, decisions=decision_table(self._decisions), requests=self.requests, fleet=self.fleet,
             network=self.net, objective=self.objective, stop=self.stop, policy=self.policy.name, seed=self.seed,
             end_reason=end_reason, end_time=end_t, measured=measured,
             notes=tuple(notes), wall_s=_time.perf_counter() - wall0,
+            travel={**self.travel.figures(), **self.predictions.figures()},
+            traversals=self.travel.traversal_table(),
         )
 
     def _loop(self) -> EndReason:
@@ -312,6 +329,7 @@ class Simulator:
         self._onboard[i] = PassengerView(i, float(self.requests.time[i]), self.requests.origin[i],
                                          self.requests.destination[i], v.id, t)
         self.rho[i] = t
+        self.predictions.happened(StopKind.PICK, i, t)
         self._settle(v, t, point)
         return self._log_event(t, EventKind.PICKUP, v, i, point)
 
@@ -329,6 +347,7 @@ class Simulator:
         self.pas[i].state = -3
         self.sigma[i] = t
         self._tally.dropoff(i, t)
+        self.predictions.happened(StopKind.DROP, i, t)
         if at_target:
             self._settle(v, t, point)
         ev = self._log_event(t, EventKind.DROPOFF, v, i, point)
@@ -341,6 +360,7 @@ class Simulator:
             raise InvariantError(f"vehicle {v.id} left with passengers on board")
         ev = self._log_event(t, EventKind.LEAVE, v, -1, None)
         pos, odo = self._position(v, t)
+        self._report(v, t)
         v.active, v.plan, v.route, v.route_stop = False, [], None, None
         v.pos, v.t0, v.odo0, v.version = pos, t, odo, v.version + 1
         return ev
@@ -352,6 +372,7 @@ class Simulator:
         passengers bound for this very point at this very time: those are pushed again, now.
         """
         _, odo = self._position(v, t)
+        self._report(v, t)
         v.pos, v.t0, v.odo0, v.route, v.route_stop = point, t, odo, None, None
         v.version += 1
         self._drop_here(v, t, point)
@@ -380,6 +401,7 @@ class Simulator:
     def _set_route(self, v: _Vehicle, t: float) -> None:
         """Drive ``v`` from where it is at ``t`` towards the first stop of its plan."""
         pos, odo = self._position(v, t)
+        self._report(v, t)
         v.pos, v.t0, v.odo0 = pos, t, odo
         v.version += 1
         stop = v.plan[0] if v.plan else None
@@ -389,11 +411,15 @@ class Simulator:
             return
         i = stop.passenger
         target = self.requests.origin[i] if stop.kind is StopKind.PICK else self.requests.destination[i]
-        segs = self.net.route(pos, target)
+        segs = self.travel.route(t, pos, target)
         t_end, d_end, speed = [], [], []
         tt, dd = t, 0.0
         for e, a, b in segs:
-            sp = v.speed * float(self.edge_factor[e])
+            if self.move is None:
+                sp = v.speed * float(self.edge_factor[e])
+            else:
+                sp = (float(self.net.edge_length[e]) / float(self.move.at(tt)[e]) * (v.speed / self.travel.v_ref)
+                      * float(self.edge_factor[e]))
             tt = round_time(tt + (b - a) / sp)  # milestone times are heap times: keep them identical
             dd += b - a
             t_end.append(tt)
@@ -428,8 +454,25 @@ class Simulator:
             self._push(t_end[-1] if segs else t, EventKind.PICKUP,
                        ("move", v.id, v.version, EventKind.PICKUP, i, target))
 
+    def _report(self, v: _Vehicle, t: float) -> None:
+        """Hand the travel model the whole edges ``v`` finished driving by ``t`` on its current route."""
+        r = v.route
+        if r is None:
+            return
+        k = r.reported
+        while k < len(r.segs) and r.t_end[k] <= t:
+            e, a, b = r.segs[k]
+            if a <= 1e-9 and b >= float(self.net.edge_length[e]) - 1e-9:
+                self.travel.traversed(v.id, e, r.t0 if k == 0 else r.t_end[k - 1], r.t_end[k])
+            k += 1
+        r.reported = k
+
     # -------------------------------------------------------------------------------- decisions
     def _view(self, t: float) -> StateView:
+        if self.travel.online is not None:  # it learns from what was driven up to now
+            for v in self.veh:
+                if v.active:
+                    self._report(v, t)
         vehicles: dict[int, VehicleView] = {}
         for v in self.veh:
             if v.active:
@@ -439,7 +482,7 @@ class Simulator:
         # Requests arrive in id order, so the waiting dict is in ascending id order already.
         waiting = MappingProxyType(dict(self._waiting))
         onboard = MappingProxyType({i: self._onboard[i] for i in sorted(self._onboard)})
-        return StateView(t, self.net, MappingProxyType(vehicles), waiting, onboard)
+        return self.travel.view(StateView(t, self.net, MappingProxyType(vehicles), waiting, onboard))
 
     def _decide(self, t: float, batch: list[Event]) -> None:
         view = self._view(t)
@@ -451,6 +494,7 @@ class Simulator:
                                         dest_known=self.dest_known)
             for j, plan in checked.plans.items():
                 self.veh[j].plan = list(plan)
+                self._predict(self.veh[j], t)
             if checked.wake_at is not None:
                 self._wake_token += 1
                 if math.isfinite(checked.wake_at):
@@ -461,6 +505,12 @@ class Simulator:
                 self._set_route(v, t)
         if self.check:
             self._check_state(t)
+
+    def _predict(self, v: _Vehicle, t: float) -> None:
+        req = self.requests
+        stops = [(s.passenger, s.kind, req.origin[s.passenger] if s.kind is StopKind.PICK
+                  else req.destination[s.passenger]) for s in v.plan]
+        self.predictions.plan(t, self._position(v, t)[0], v.speed, stops)
 
     def _check_state(self, t: float) -> None:
         on = 0
@@ -511,22 +561,33 @@ class BuiltinEngine:
 
     name = "builtin"
 
-    def check(self, opts: RunOptions) -> None:
-        """Refuse what this engine cannot take: it has no settings of its own."""
-        if opts.engine_options:
-            given = ", ".join(f"{k}={v}" for k, v in opts.engine_options)
-            raise InputError(f"engine_option {given}: the builtin engine has no settings (engine options are the "
-                             "sumo engine's: docs/sumo.md)", param="engine_option")
+    #: The engine's one setting: ``move_times=PATH``, a travel-times file (``rsopt.core.traveltimes``) that
+    #: moves the vehicles instead of their nominal speed (SUMO-measured times in the fast engine).
+    OPTIONS = ("move_times",)
+
+    def check(self, opts: RunOptions) -> dict[str, str]:
+        """Refuse what this engine cannot take; its settings by name."""
+        given = dict(opts.engine_options)
+        unknown = [f"{k}={v}" for k, v in opts.engine_options if k not in self.OPTIONS]
+        if unknown:
+            raise InputError(f"engine_option {', '.join(unknown)}: the builtin engine's only setting is "
+                             "move_times=PATH (the others are the sumo engine's: docs/sumo.md)", param="engine_option")
+        return given
 
     def __call__(
         self, instance: InstanceLike, fleet: Fleet, requests: Requests, policy: Policy, objective: Objective, *,
         stop: StopRule, seed: int, opts: RunOptions, monitor: Monitor | None,
     ) -> RunResult:
-        self.check(opts)
-        return simulate(
-            instance.network, fleet, requests, policy, objective, stop=stop, seed=seed, check=opts.check,
-            speed_factor_sigma=opts.speed_factor_sigma, monitor=monitor,
-        )
+        given = self.check(opts)
+        net = instance.network
+        travel = TravelModel.for_run(opts.travel_times, net, fleet.speed)
+        move = None
+        if "move_times" in given:
+            move = read_times(given["move_times"], net, travel.free)
+        return Simulator(
+            net, fleet, requests, policy, objective, stop=stop, seed=seed, check=opts.check,
+            speed_factor_sigma=opts.speed_factor_sigma, monitor=monitor, travel=travel, move=move,
+        ).run()
 
 
 builtin_engine = BuiltinEngine()

@@ -22,13 +22,14 @@ from typing import Any
 from rsopt.core.errors import InputError
 from rsopt.core.instances import InstanceLike, custom_instance, get_instance
 from rsopt.core.methods import Variant
+from rsopt.core.traveltimes import parse_travel_times
 from rsopt.engines.base import RunOptions
 
 #: RunOptions fields a sweep may set (with their ``rsopt run`` flags, for rerun commands and setting names).
 OPTION_FLAGS = {
     "vehicles": "--vehicles", "capacity": "--capacity", "rate_per_min": "--rate", "end_time_s": "--end-time",
     "deliveries": "--deliveries", "warmup_s": "--warmup", "speed_factor_sigma": "--speed-factor-sigma",
-    "measure": "--measure", "window_s": "--window", "drain_s": "--drain",
+    "measure": "--measure", "window_s": "--window", "drain_s": "--drain", "travel_times": "--travel-times",
 }
 
 
@@ -73,6 +74,13 @@ class InstanceRef:
     def to_json(self) -> dict[str, Any]:
         return {"name": self.name, "network": self.network, "trips": self.trips, "sha256": list(self.digest),
                 "settings": dict(self.settings)}
+
+
+def times_files(options: RunOptions) -> list[str]:
+    """The travel-time files a run reads: its model's, and the builtin engine's ``move_times``."""
+    out = list(parse_travel_times(options.travel_times).files)
+    out += [v for k, v in options.engine_options if k == "move_times"]
+    return out
 
 
 def file_digests(network: str, trips: str | None) -> tuple[str, ...]:
@@ -190,6 +198,9 @@ class RunSpec:
         }
         if self.files is not None:  # a user's files by their content (not their path); the fleet, rate and
             out["files_sha256"] = list(self.files.digest)  # stop rule they are built with are in the options
+        times = times_files(self.options)
+        if times:  # travel-time files by their content too
+            out["times_sha256"] = [file_digests(path, None)[0] for path in times]
         return out
 
     @property
@@ -236,7 +247,8 @@ def given_options(options: RunOptions) -> list[tuple[str, float | str]]:
     out = []
     for name, flag in OPTION_FLAGS.items():
         v = getattr(options, name)
-        if v is not None and not (name == "speed_factor_sigma" and v == 0):
+        if v is not None and not (name == "speed_factor_sigma" and v == 0) and not (name == "travel_times"
+                                                                                  and v == "free"):
             out.append((flag, v))
     return out
 

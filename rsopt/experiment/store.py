@@ -32,9 +32,14 @@ RUN_COLUMNS = [
     "requests", "served", "measured", "mean_wait_min", "mean_travel_min", "p95_wait_min", "p95_travel_min",
     "mean_detour", "occupancy", "weighted_sum", "cohort_size", "cohort_unserved", "cohort_wait_min",
     "cohort_travel_min", "cohort_weighted_sum", "waiting_at_end", "onboard_at_end", "empty_km", "total_km",
+    "travel_times", "pickup_error_mean_s", "pickup_abs_error_mean_s", "dropoff_error_mean_s",
+    "dropoff_abs_error_mean_s",
     "decisions", "fallbacks", "decision_ms_median", "decision_ms_p95", "decision_ms_max", "wall_s", "status",
     "end_reason", "setting", "key",
 ]
+#: How far the actual pickup and drop-off times were from the last prediction (``rsopt.engines.predict``).
+PREDICTION_COLUMNS = ["pickup_error_mean_s", "pickup_abs_error_mean_s", "dropoff_error_mean_s",
+                      "dropoff_abs_error_mean_s"]
 #: Columns that hold wall-clock measurements; everything else is a function of the inputs and the seed.
 WALL_COLUMNS = ["decision_ms_median", "decision_ms_p95", "decision_ms_max", "wall_s"]
 #: The format of the run records (2: a checksum of the record itself; 3: the cohort figures); a record
@@ -73,7 +78,8 @@ def _keys(spec: RunSpec) -> dict[str, Any]:
 def _row(spec: RunSpec, s: dict[str, Any] | None, status: str | None, wall: float) -> dict[str, Any]:
     row: dict[str, Any] = {c: None for c in RUN_COLUMNS}
     row.update(instance=spec.instance, engine=spec.engine, method=spec.variant.method, variant=spec.variant.label,
-               seed=spec.seed, omega=spec.omega, setting=spec.setting, key=spec.key, wall_s=wall)
+               seed=spec.seed, omega=spec.omega, setting=spec.setting, key=spec.key, wall_s=wall,
+               travel_times=spec.options.travel_times)
     if s is None:
         row["status"] = status or "error"
         row["end_reason"] = status
@@ -91,6 +97,8 @@ def _row(spec: RunSpec, s: dict[str, Any] | None, status: str | None, wall: floa
         decision_ms_median=s["wall"]["decision_median_ms"], decision_ms_p95=s["wall"]["decision_p95_ms"],
         decision_ms_max=s["wall"]["decision_max_ms"], end_reason=s["end_reason"],
     )
+    travel = s.get("travel") or {}
+    row.update({k: travel.get(k) for k in PREDICTION_COLUMNS})
     cohort = s.get("cohort")
     if cohort is not None:  # empty under the other measures: they have no cohort
         row.update(cohort_size=cohort["size"], cohort_unserved=cohort["unserved"],

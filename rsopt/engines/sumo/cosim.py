@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import math
 import time as _time
-from collections.abc import Mapping
 from pathlib import Path
 from types import MappingProxyType, ModuleType
 from typing import Any
@@ -64,6 +63,7 @@ from rsopt.core.model import (
 )
 from rsopt.core.network import Point, node_point
 from rsopt.core.records import EVENT_COLUMNS, EVENT_NAMES, EndReason, Monitor, RunResult, StopRule
+from rsopt.core.traveltimes import TravelModel
 from rsopt.engines.contract import (
     Checked,
     Tally,
@@ -72,6 +72,7 @@ from rsopt.engines.contract import (
     short_note,
     validate_decision,
 )
+from rsopt.engines.predict import Predictions
 from rsopt.engines.sumo.network import SumoNetwork
 from rsopt.engines.sumo.settings import SumoSettings
 from rsopt.engines.sumo.steps import run_steps
@@ -86,7 +87,7 @@ class CoSimulation:
     def __init__(
         self, sim: ModuleType, sn: SumoNetwork, fleet: Fleet, requests: Requests, policy: Policy,
         objective: Objective, stop: StopRule, seed: int, settings: SumoSettings, monitor: Monitor | None,
-        check: bool,
+        check: bool, travel: TravelModel,
     ) -> None:
         self.sim, self.sn, self.net = sim, sn, sn.network
         self.fleet, self.requests, self.policy, self.objective = fleet, requests, policy, objective
@@ -113,8 +114,15 @@ class CoSimulation:
         self.measured = self.tally.delivered
         self.wake_at: float | None = None
         self.now = 0.0
-        self.predicted: dict[tuple[StopKind, int], tuple[float, float]] = {}
-        self.errors: dict[StopKind, list[tuple[float, float, float]]] = {StopKind.PICK: [], StopKind.DROP: []}
+        self.travel = travel
+        self.predictions = Predictions(travel, settings.pickup_dwell_s)
+        # Traversals (issue 21): the normal edge each taxi is on, when it entered it, and whether it stopped
+        # there (a pickup, a drop-off, an idle stop: then the edge's time is not a travel time).
+        self.tt_edge = [-1] * n
+        self.tt_enter = [math.nan] * n
+        self.tt_clean = [False] * n
+        self.weights_key: object = None
+        self.route_checks = self.route_differs = 0
         self.teleports = 0
         self.dispatch_failures = 0
         self.park_failures = 0
@@ -185,6 +193,7 @@ class CoSimulation:
                 batch.append(Event(t, EventKind.JOIN, j))
                 self._row(t, EVENT_NAMES[EventKind.JOIN], j, -1, None)
             road = sim.vehicle.getRoadID(tid)
+            self._traverse(t, j, road)
             if road and road != self.last_road[j]:  # "" while parked off the lane at a stop
                 prev = self.edge_index.get(self.last_road[j])
                 if prev is not None and self.policy.node_arrival_epochs:
@@ -215,6 +224,27 @@ class CoSimulation:
             self._row(t, EVENT_NAMES[EventKind.WAKE], -1, -1, None)
         batch.sort(key=lambda e: int(e.kind))  # δ, π, β, α, ζ, κ; stable within a kind
         return batch
+
+    def _traverse(self, t: float, j: int, road: str) -> None:
+        """Report taxi ``j``'s traversal of its edge when it drives onto the next normal edge.
+
+        The junction's internal lanes count with the edge before them (an edge's time runs from entering
+        it to entering the next), so the planning tables see the junction delays.
+        """
+        if not road or road.startswith(":"):
+            if not road:
+                self.tt_clean[j] = False  # off the lane, at a stop
+            return
+        e = self.edge_index.get(road, -1)
+        if e == self.tt_edge[j]:
+            if not self.sent[j]:
+                self.tt_clean[j] = False  # idle: SUMO may stop it anywhere
+            return
+        if self.tt_edge[j] >= 0 and self.tt_clean[j] and math.isfinite(self.tt_enter[j]):
+            self.travel.traversed(j, self.tt_edge[j], self.tt_enter[j], t)
+        first = self.tt_edge[j] < 0 and not math.isfinite(self.tt_enter[j])  # the depart edge: entered mid-way
+        self.tt_edge[j], self.tt_enter[j] = e, (math.nan if first else t)
+        self.tt_clean[j] = e >= 0 and bool(self.sent[j])
 
     def _leaves(self, t: float) -> list[Event]:
         """γ of the vehicles due: at the leave time when empty, else at the last drop-off (as built-in).
@@ -266,7 +296,8 @@ class CoSimulation:
         if Stop.pick(i) in self.plan[j]:
             self.plan[j].remove(Stop.pick(i))
         self._consume(j, i, StopKind.PICK)
-        self._record_error(StopKind.PICK, i, t)
+        self.tt_clean[j] = False
+        self.predictions.happened(StopKind.PICK, i, t)
         self._row(t, EVENT_NAMES[EventKind.PICKUP], j, i, self.requests.origin[i])
         return Event(t, EventKind.PICKUP, j, i, self.requests.origin[i].node)
 
@@ -279,7 +310,8 @@ class CoSimulation:
         if Stop.drop(i) in self.plan[j]:
             self.plan[j].remove(Stop.drop(i))
         self._consume(j, i, StopKind.DROP)
-        self._record_error(StopKind.DROP, i, t)
+        self.tt_clean[j] = False
+        self.predictions.happened(StopKind.DROP, i, t)
         self.tally.dropoff(i, t)
         self._row(t, EVENT_NAMES[EventKind.DROPOFF], j, i, self.requests.destination[i])
         return Event(t, EventKind.DROPOFF, j, i, self.requests.destination[i].node)
@@ -287,11 +319,6 @@ class CoSimulation:
     def _consume(self, j: int, i: int, kind: StopKind) -> None:
         if (i, kind) in self.sent[j]:
             self.sent[j].remove((i, kind))
-
-    def _record_error(self, kind: StopKind, i: int, t: float) -> None:
-        pred = self.predicted.pop((kind, i), None)
-        if pred is not None:
-            self.errors[kind].append((t, pred[1], pred[0]))
 
     # -------------------------------------------------------------------------------- decisions
     def _view(self, t: float) -> StateView:
@@ -301,8 +328,9 @@ class CoSimulation:
             for j in range(len(self.fleet)) if self.active[j]
         }
         onboard = {i: self.riding[i] for i in sorted(self.riding)}
-        return StateView(t, self.net, MappingProxyType(vehicles), MappingProxyType(dict(sorted(self.waiting.items()))),
-                         MappingProxyType(onboard))
+        return self.travel.view(StateView(t, self.net, MappingProxyType(vehicles),
+                                          MappingProxyType(dict(sorted(self.waiting.items()))),
+                                          MappingProxyType(onboard)))
 
     def _decide(self, t: float, batch: list[Event]) -> None:
         view = self._view(t)
@@ -436,8 +464,7 @@ class CoSimulation:
         stage = self.sim.person.getStage(pid, 0)
         self.sim.person.appendStage(pid, stage)
         self.sim.person.removeStage(pid, 0)
-        self.predicted.pop((StopKind.PICK, i), None)
-        self.predicted.pop((StopKind.DROP, i), None)
+        self.predictions.forget(i)
 
     def _dispatch(self, t: float, j: int, lst: list[tuple[int, StopKind]]) -> None:
         self.sent[j] = list(lst)
@@ -475,15 +502,42 @@ class CoSimulation:
             self.sent[j] = []
         else:
             self.retry.pop(j, None)
-        # Predicted stop times: free flow at nominal speed along the planning network, stop after stop.
-        here, clock, speed = self.pos[j], t, float(self.fleet.speed[j])
-        for i, kind in lst:
-            there = self.requests.origin[i] if kind is StopKind.PICK else self.requests.destination[i]
-            clock += self.net.distance(here, there) / speed
-            if kind is StopKind.PICK:
-                clock += self.settings.pickup_dwell_s
-            self.predicted[(kind, i)] = (t, clock)
-            here = there
+        # Predicted stop times on the run's travel-time model, stop after stop.
+        req = self.requests
+        self.predictions.plan(t, self.pos[j], float(self.fleet.speed[j]),
+                              [(i, kind, req.origin[i] if kind is StopKind.PICK else req.destination[i])
+                               for i, kind in lst])
+        self._check_route(t, j, lst[0])
+
+    def _check_route(self, t: float, j: int, first: tuple[int, StopKind]) -> None:
+        """Count whether SUMO's route to the first stop is the one the travel model plans (issue 21)."""
+        i, kind = first
+        target = self.requests.origin[i] if kind is StopKind.PICK else self.requests.destination[i]
+        planned = [self.net.edge_ids[e] for e, _, _ in self.travel.route(t, self.pos[j], target)]
+        planned = [e for e in planned if "->" not in e]
+        if not planned:
+            return
+        tid = f"t{j}"
+        route = list(self.sim.vehicle.getRoute(tid))[max(int(self.sim.vehicle.getRouteIndex(tid)), 0):]
+        self.route_checks += 1
+        if route[:len(planned)] != planned:
+            self.route_differs += 1
+
+    def _weights(self, t: float) -> None:
+        """Give SUMO's router the model's edge times, so that its taxis drive the routes the methods plan.
+
+        Not under ``free``: SUMO's own minimum travel times then route, as before the travel model.
+        """
+        if self.travel.identity:
+            return
+        pnet = self.travel.network_at(t)
+        if pnet is self.weights_key:
+            return
+        self.weights_key = pnet
+        times = self.travel.times_at(t)
+        for e, eid in enumerate(self.net.edge_ids):
+            if "->" not in eid:
+                self.sim.edge.adaptTraveltime(eid, float(times[e]))
 
     # -------------------------------------------------------------------------------- loop
     def observe(self, t: float, present: set[str]) -> int:
@@ -494,6 +548,7 @@ class CoSimulation:
 
     def act(self, t: float) -> None:
         """The policy's decision on this step's events, and the dispatches SUMO could not place last step."""
+        self._weights(t)
         if self._batch:
             self._decide(t, self._batch)
         for j in [k for k, n in self.retry.items() if n <= MAX_RETRIES and self.active[k]]:
@@ -502,7 +557,8 @@ class CoSimulation:
     def run(self, cmd: list[str], folder: Path) -> RunResult:
         """Start SUMO with ``cmd`` (outputs in ``folder``), run to the stop rule, and return the result."""
         wall0 = _time.perf_counter()
-        self.policy.start(RunSetup(self.net, self.fleet, self.objective.planning(), False, self.seed))
+        self.policy.start(RunSetup(self.travel.network_at(0.0), self.fleet, self.objective.planning(), False,
+                                   self.seed))
         steps = run_steps(self.sim, cmd, folder, stepper=self, stop=self.stop, tally=self.tally,
                           settings=self.settings, requests=self.requests, monitor=self.monitor)
         self.now, self.teleports = steps.end_time, steps.teleports
@@ -515,7 +571,10 @@ class CoSimulation:
             self._row(end_t, "end", j, -1, None)
         measured = self.tally.measured(self.sigma)
         notes += self._robustness_notes()
-        notes += prediction_notes(self.errors)
+        notes += self.travel.notes() + self.predictions.notes()
+        if self.route_checks:
+            notes.append(f"sumo: {self.route_differs} of {self.route_checks} dispatched routes differ from the route "
+                         f"planned on the travel-time model ({self.route_differs / self.route_checks:.0%})")
         events = pd.DataFrame(self.log, columns=EVENT_COLUMNS)
         events = events.sort_values("time", kind="mergesort").reset_index(drop=True)
         return RunResult(
@@ -523,6 +582,9 @@ class CoSimulation:
             network=self.net, objective=self.objective, stop=self.stop, policy=self.policy.name, seed=self.seed,
             end_reason=end_reason, end_time=end_t, measured=measured,
             notes=tuple(notes), wall_s=_time.perf_counter() - wall0,
+            travel={**self.travel.figures(), **self.predictions.figures(), "route_checks": self.route_checks,
+                    "route_differs": self.route_differs},
+            traversals=self.travel.traversal_table(),
         )
 
     def _robustness_notes(self) -> list[str]:
@@ -555,21 +617,3 @@ class CoSimulation:
         if unseen:
             out.append(f"sumo: {unseen} persons never made a reservation (unreachable or refused by SUMO)")
         return out
-
-
-def prediction_notes(errors: Mapping[StopKind, list[tuple[float, float, float]]]) -> list[str]:
-    """One line per stop kind: how far actual times were from the last prediction before them."""
-    out = []
-    for kind, label in ((StopKind.PICK, "pickups"), (StopKind.DROP, "drop-offs")):
-        rows = errors.get(kind, [])
-        if not rows:
-            continue
-        a = np.array(rows, dtype=np.float64)
-        err = a[:, 0] - a[:, 1]
-        ahead = a[:, 1] - a[:, 2]
-        ratio = (a[:, 0] - a[:, 2])[ahead > 1] / ahead[ahead > 1]
-        out.append(f"prediction error, {label} (actual - predicted at the last dispatch, n={len(a)}): "
-                   f"mean {err.mean():+.1f} s, mean |error| {np.abs(err).mean():.1f} s, "
-                   f"median actual/predicted time ahead {float(np.median(ratio)) if len(ratio) else math.nan:.2f}")
-    return out
-

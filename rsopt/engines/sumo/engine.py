@@ -27,6 +27,7 @@ import numpy as np
 from rsopt.core.errors import InputError
 from rsopt.core.model import Fleet, Objective, Policy, Requests
 from rsopt.core.records import Monitor, RunResult, StopRule
+from rsopt.core.traveltimes import TravelModel
 from rsopt.engines.sumo.cosim import CoSimulation
 from rsopt.engines.sumo.network import PointMap, sumo_network
 from rsopt.engines.sumo.peers import run_peer
@@ -105,10 +106,13 @@ def _run(
                                   cmd, folder)
         else:
             cmd = sumo_command(sn, routes, folder, settings, seed=seed, end_s=limit + 10)
+            travel = TravelModel.for_run(opts.travel_times, sn.network, fleet2.speed)
             with captured_stderr(folder / "sumo-stderr.log"):
                 result = CoSimulation(sim, sn, fleet2, requests2, policy, objective, stop, seed, settings, monitor,
-                              opts.check).run(cmd, folder)
+                                      opts.check, travel).run(cmd, folder)
         extra = []
+        if algorithm is not None and opts.travel_times != "free":
+            extra.append(f"travel times {opts.travel_times}: not used; SUMO's own dispatcher plans on SUMO's router")
         n_err, first = sumo_messages(folder / "sumo-stderr.log")
         if n_err:
             extra.append(f"sumo: {n_err} error messages from SUMO (all in sumo-stderr.log with --engine-option "

@@ -1,0 +1,472 @@
+"""The travel times every method plans on (issue 21, ``docs/traveltimes.md``).
+
+A run chooses one model (``--travel-times``):
+
+``free``
+    free flow: an edge takes its length over the fleet's nominal speed (the default; every result
+    made before this module is a ``free`` result, unchanged).
+``file:PATH``
+    per-edge times, optionally per time bin, from a CSV ``edge, from_s, to_s, time_s`` or from SUMO's
+    ``edgeData`` output (``<interval begin end><edge id traveltime/>``), as ``rsopt calibrate`` writes.
+``online[:name=value[+name=value]]``
+    per-edge estimates learned during the run from the traversals the engine reports, shrunk toward a
+    prior (free flow, or ``prior=PATH``): see :class:`OnlineEstimate`.
+
+Methods do not see the model: they see a *planning network*, the road network whose edge "lengths"
+are the model's edge times times the fleet's reference speed ``v_ref`` (time-equivalent meters), and
+positions on it. A method that computes ``d / v`` therefore computes the model's time, everywhere
+(RHC's horizon, discounting and values, GH's insertion costs, ``fh-milp``, ``rtv``, ``nearest``),
+without a second code path; a vehicle of speed ``v`` takes ``time * v_ref / v``. Under ``free`` the
+planning network *is* the road network (the same object), so nothing a method computes changes.
+Distances in the metrics (``empty_km``, detours) are always the road network's.
+
+Shortest paths of the planning network are fastest paths under the model. The built-in engine drives
+them (:meth:`TravelModel.route`), so a vehicle drives the route its method planned on.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+import pandas as pd
+
+from rsopt.core.errors import InputError
+from rsopt.core.model import PassengerView, StateView
+from rsopt.core.network import Point, RoadNetwork
+
+#: The model names of ``--travel-times``.
+KINDS = ("free", "file", "online")
+#: Columns of a travel-time CSV.
+TIME_COLUMNS = ("edge", "from_s", "to_s", "time_s")
+_SNAP = 1e-9
+
+
+# ------------------------------------------------------------------------------------------- the spec
+@dataclass(frozen=True)
+class TravelTimeSpec:
+    """A parsed ``--travel-times`` value (:func:`parse_travel_times`)."""
+
+    kind: str = "free"
+    #: The times file (``file``), or the prior of ``online`` (``None``: free flow).
+    path: str | None = None
+    #: ``online``: simulated seconds between refreshes of the planning tables.
+    refresh_s: float = 300.0
+    #: ``online``: how many traversals the prior of an edge counts as.
+    prior_weight: float = 2.0
+    #: ``online``: traversals older than this (simulated seconds) are forgotten.
+    window_s: float = 1800.0
+
+    def __str__(self) -> str:
+        if self.kind == "free":
+            return "free"
+        if self.kind == "file":
+            return f"file:{self.path}"
+        opts = [f"{k}={v:g}" for k, v, d in (("refresh_s", self.refresh_s, 300.0),
+                                             ("prior_weight", self.prior_weight, 2.0),
+                                             ("window_s", self.window_s, 1800.0)) if v != d]
+        if self.path is not None:
+            opts.append(f"prior={self.path}")
+        return "online" + (":" + "+".join(opts) if opts else "")
+
+    @property
+    def files(self) -> tuple[str, ...]:
+        """The files the model reads (their content belongs to a run's identity)."""
+        return (self.path,) if self.path is not None else ()
+
+
+def parse_travel_times(text: str) -> TravelTimeSpec:
+    """``free``, ``file:PATH`` or ``online[:refresh_s=S+prior_weight=N+window_s=S+prior=PATH]``.
+
+    Raises :class:`InputError` (parameter ``travel_times``) naming what is wrong.
+    """
+    raw = str(text).strip()
+    kind, _, rest = raw.partition(":")
+    if kind not in KINDS:
+        raise InputError(f"travel_times {raw!r}: the model is one of free, file:PATH, online[:name=value]",
+                         param="travel_times")
+    if kind == "free":
+        if rest:
+            raise InputError(f"travel_times {raw!r}: free takes no settings", param="travel_times")
+        return TravelTimeSpec()
+    if kind == "file":
+        if not rest:
+            raise InputError(f"travel_times {raw!r}: file needs a path (file:PATH)", param="travel_times")
+        return TravelTimeSpec("file", rest)
+    values: dict[str, float] = {}
+    prior: str | None = None
+    for part in filter(None, rest.split("+")):
+        name, eq, value = part.partition("=")
+        if not eq:
+            raise InputError(f"travel_times {raw!r}: {part!r} is not name=value", param="travel_times")
+        if name == "prior":
+            prior = value
+            continue
+        if name not in ("refresh_s", "prior_weight", "window_s"):
+            raise InputError(f"travel_times {raw!r}: online has no setting {name!r} (refresh_s, prior_weight, "
+                             "window_s, prior)", param="travel_times")
+        try:
+            number = float(value)
+        except ValueError:
+            raise InputError(f"travel_times {raw!r}: {name} {value!r} is not a number", param="travel_times") from None
+        if not (math.isfinite(number) and number > 0):
+            raise InputError(f"travel_times {raw!r}: {name} {value} is not > 0", param="travel_times")
+        values[name] = number
+    return TravelTimeSpec("online", prior, **values)
+
+
+# ------------------------------------------------------------------------------------- a times table
+@dataclass(frozen=True, eq=False)
+class EdgeTimes:
+    """Seconds per edge in time bins: bin ``k`` holds from ``starts[k]`` to ``starts[k + 1]``.
+
+    Before the first bin the first applies, after the last the last (a file's day repeats nothing).
+    """
+
+    starts: np.ndarray  # (n_bins,) ascending
+    times: np.ndarray  # (n_bins, n_edges) seconds, finite and > 0
+    #: Share of the network's edges that had a time in the source (the others are free flow).
+    coverage: float = 1.0
+    source: str = ""
+    unknown_edges: int = 0
+
+    def bin(self, t: float) -> int:
+        return max(0, int(np.searchsorted(self.starts, t, side="right")) - 1)
+
+    def at(self, t: float) -> np.ndarray:
+        return self.times[self.bin(t)]
+
+
+def free_times(network: RoadNetwork, v_ref: float) -> np.ndarray:
+    """Free-flow seconds of every edge at speed ``v_ref``."""
+    return np.asarray(network.edge_length, dtype=np.float64) / v_ref
+
+
+def read_times(path: str | Path, network: RoadNetwork, free: np.ndarray) -> EdgeTimes:
+    """The times file ``path`` (CSV or SUMO edgeData XML) on ``network``; edges it lacks keep ``free``.
+
+    Every problem is an :class:`InputError` naming the file: unreadable, columns missing, a time
+    not > 0, an interval that ends before it starts, or no edge of the network in it.
+    """
+    name = str(path)
+    try:
+        head = Path(path).read_bytes()[:512].lstrip()
+    except OSError as exc:
+        raise InputError(f"travel times file {name!r}: cannot read it ({exc.strerror})",
+                         param="travel_times") from None
+    rows = _edge_data(name) if head.startswith(b"<") else _csv_rows(name)
+    if rows.empty:
+        raise InputError(f"travel times file {name!r}: it has no rows", param="travel_times")
+    bad = ~(np.isfinite(rows["time_s"]) & (rows["time_s"] > 0))
+    if bad.any():
+        r = rows[bad].iloc[0]
+        raise InputError(f"travel times file {name!r}: edge {r['edge']!r} has time_s {r['time_s']}, not > 0",
+                         param="travel_times")
+    if (rows["to_s"] <= rows["from_s"]).any():
+        r = rows[rows["to_s"] <= rows["from_s"]].iloc[0]
+        raise InputError(f"travel times file {name!r}: edge {r['edge']!r}: to_s {r['to_s']:g} is not after "
+                         f"from_s {r['from_s']:g}", param="travel_times")
+    index = {eid: e for e, eid in enumerate(network.edge_ids)}
+    known = rows["edge"].map(index)
+    unknown = int(known.isna().sum())
+    rows = rows[known.notna()].assign(e=known[known.notna()].astype(np.int64))
+    if rows.empty:
+        raise InputError(f"travel times file {name!r}: none of its {unknown} edges is an edge of network "
+                         f"{network.name!r}", param="travel_times")
+    starts = np.unique(rows["from_s"].to_numpy(dtype=np.float64))
+    table = np.full((len(starts), network.n_edges), np.nan)
+    for e, a, b, s in rows[["e", "from_s", "to_s", "time_s"]].itertuples(index=False):
+        table[(starts >= a) & (starts < b), int(e)] = s
+    seen = np.isfinite(table).any(axis=0)
+    filled = pd.DataFrame(table).ffill().bfill().to_numpy()  # a bin without a time takes its neighbours'
+    filled = np.where(np.isfinite(filled), filled, free[None, :])
+    return EdgeTimes(starts, filled, float(seen.mean()), name, unknown)
+
+
+def _csv_rows(name: str) -> pd.DataFrame:
+    try:
+        df = pd.read_csv(name, dtype={"edge": str})
+    except (OSError, ValueError) as exc:
+        raise InputError(f"travel times file {name!r}: not a CSV ({str(exc).splitlines()[0][:120]})",
+                         param="travel_times") from None
+    df.columns = [str(c).strip() for c in df.columns]
+    missing = [c for c in TIME_COLUMNS if c not in df.columns]
+    if "time_s" in missing or "edge" in missing:
+        raise InputError(f"travel times file {name!r}: columns {', '.join(missing)} missing (expected "
+                         f"{', '.join(TIME_COLUMNS)})", param="travel_times")
+    out = pd.DataFrame({"edge": df["edge"].astype(str).str.strip()})
+    for col, default in (("from_s", -math.inf), ("to_s", math.inf), ("time_s", math.nan)):
+        values = pd.to_numeric(df[col], errors="coerce") if col in df.columns else default
+        out[col] = values
+    if out[["from_s", "to_s", "time_s"]].isna().any().any():
+        raise InputError(f"travel times file {name!r}: a from_s, to_s or time_s is not a number",
+                         param="travel_times")
+    return out
+
+
+def _edge_data(name: str) -> pd.DataFrame:
+    rows: list[tuple[str, float, float, float]] = []
+    try:
+        for _, el in ET.iterparse(name, events=("end",)):
+            if el.tag != "interval":
+                continue
+            a, b = float(el.get("begin", "nan")), float(el.get("end", "nan"))
+            for edge in el.iter("edge"):
+                tt = edge.get("traveltime")
+                if tt is not None and not edge.get("id", "").startswith(":"):
+                    rows.append((edge.get("id", ""), a, b, float(tt)))
+            el.clear()
+    except (ET.ParseError, ValueError) as exc:
+        raise InputError(f"travel times file {name!r}: not SUMO edgeData XML ({exc})", param="travel_times") from None
+    return pd.DataFrame(rows, columns=list(TIME_COLUMNS))
+
+
+def calibrated_times(traversals: pd.DataFrame, network: RoadNetwork, v_ref: float,
+                     bin_s: float) -> tuple[pd.DataFrame, dict[str, float | int]]:
+    """A times table (``edge, from_s, to_s, time_s, n``) from traversals, and how well it covers the network.
+
+    Each edge and bin (by the time a vehicle entered the edge) gets the median of its traversals;
+    ``n`` says how many there were. An edge nobody drove in a bin (``n = 0``) gets its free-flow time
+    times the bin's level, observed over free-flow seconds of all its traversals: unobserved edges are
+    as slow as the network, not as fast as free flow. The facts: the traversals, the share of edges observed, and the
+    spread of observed over free-flow times across the observed edges (median, 10th and 90th percentile).
+    """
+    if not (math.isfinite(bin_s) and bin_s > 0):
+        raise InputError(f"bin_s {bin_s} is not a positive number of seconds", param="bin_s")
+    df = traversals.assign(time_s=traversals["leave_s"] - traversals["enter_s"],
+                           bin=np.floor(traversals["enter_s"] / bin_s).astype(np.int64))
+    if df.empty:
+        raise InputError("the run drove no whole edge: nothing to calibrate from (a longer run?)")
+    free = pd.Series(free_times(network, v_ref), index=list(network.edge_ids))
+    g = df.groupby(["bin", "edge"], sort=True)["time_s"].agg(["median", "count"])
+    parts = []
+    for k, obs in g.groupby(level="bin"):
+        obs = obs.droplevel("bin")
+        seen = df[df["bin"] == k]
+        level = float(seen["time_s"].sum() / free[seen["edge"]].sum())  # how much slower the bin ran
+        part = pd.DataFrame({"edge": free.index, "time_s": free.to_numpy() * level, "n": 0})
+        hit = part["edge"].isin(obs.index)
+        part.loc[hit, "time_s"] = obs.loc[part.loc[hit, "edge"], "median"].to_numpy()
+        part.loc[hit, "n"] = obs.loc[part.loc[hit, "edge"], "count"].to_numpy()
+        parts.append(part.assign(from_s=k * bin_s, to_s=(k + 1) * bin_s))
+    table = pd.concat(parts, ignore_index=True)[["edge", "from_s", "to_s", "time_s", "n"]]
+    per_edge = df.groupby("edge")["time_s"].median()
+    ratio = (per_edge / free[per_edge.index]).to_numpy()
+    facts: dict[str, float | int] = {
+        "traversals": len(df), "edges": network.n_edges, "edges_observed": int(per_edge.size),
+        "coverage": per_edge.size / network.n_edges, "ratio_median": float(np.median(ratio)),
+        "ratio_p10": float(np.percentile(ratio, 10)), "ratio_p90": float(np.percentile(ratio, 90)),
+    }
+    return table, facts
+
+
+def times_csv(table: pd.DataFrame) -> str:
+    """A times table as the CSV :func:`read_times` reads."""
+    return table.to_csv(index=False, float_format="%.3f", lineterminator="\n")
+
+
+# ----------------------------------------------------------------------------------- online estimate
+@dataclass
+class OnlineEstimate:
+    """Per-edge times learned from traversals, shrunk toward a prior (in the spirit of MATSim DVRP's
+    online travel-time estimator, with a network-wide level for the edges not yet driven).
+
+    At a refresh at time ``t`` over the traversals that ended in ``(t - window_s, t]``:
+
+    - the network's level ``ρ = Σ observed / Σ prior`` of those traversals (1 with none): how much
+      slower than the prior the network runs now, which also applies to the edges nobody drove;
+    - an edge with ``n`` traversals of mean ``x̄`` gets ``(k ρ prior + n x̄) / (k + n)``, ``k`` the
+      prior's weight in traversals.
+
+    A traversal during which the vehicle stopped (a pickup, a drop-off, an idle stop) is not one.
+    """
+
+    spec: TravelTimeSpec
+    window: list[tuple[int, float, float, float]] = field(default_factory=list)  # (edge, in, out, prior)
+
+    def add(self, edge: int, t_in: float, t_out: float, prior_s: float) -> None:
+        self.window.append((edge, t_in, t_out, prior_s))
+
+    def estimate(self, t: float, prior: np.ndarray) -> tuple[np.ndarray, float, int]:
+        """The times at ``t``, the network's level ρ and the number of traversals used."""
+        cut = t - self.spec.window_s
+        self.window = [w for w in self.window if w[2] > cut]
+        if not self.window:
+            return prior.copy(), 1.0, 0
+        a = np.array(self.window, dtype=np.float64)
+        edge, obs = a[:, 0].astype(np.int64), a[:, 2] - a[:, 1]
+        rho = float(obs.sum() / a[:, 3].sum())
+        n = np.bincount(edge, minlength=len(prior)).astype(np.float64)
+        total = np.bincount(edge, weights=obs, minlength=len(prior))
+        k = self.spec.prior_weight
+        return (k * rho * prior + total) / (k + n), rho, len(a)
+
+
+# ------------------------------------------------------------------------------------------ the model
+class TravelModel:
+    """One run's travel-time model: the planning network at each time, and what it learned.
+
+    Engines build one per run (:meth:`for_run`), hand every traversal to :meth:`traversed`, give
+    policies :meth:`view` of their state and drive :meth:`route`.
+    """
+
+    def __init__(self, spec: TravelTimeSpec, network: RoadNetwork, speeds: Iterable[float]) -> None:
+        self.spec, self.net = spec, network
+        speeds = [float(s) for s in speeds]
+        self.v_ref = max(speeds) if speeds else 1.0
+        self.free = free_times(network, self.v_ref)
+        self.table: EdgeTimes | None = read_times(spec.path, network, self.free) if spec.path else None
+        self.online = OnlineEstimate(spec) if spec.kind == "online" else None
+        self.identity = spec.kind == "free"
+        self._pnet = network
+        self._key: object = None
+        self._scale = np.ones(network.n_edges)  # planning meters per road meter, by edge
+        self._pass_cache: dict[int, tuple[PassengerView, PassengerView]] = {}
+        self.refreshes = 0
+        self.refresh_wall_s = 0.0
+        self.rho = 1.0
+        self.traversals: list[tuple[int, int, float, float]] = []  # (vehicle, edge, enter, leave)
+
+    @classmethod
+    def for_run(cls, text: str, network: RoadNetwork, speeds: Iterable[float]) -> TravelModel:
+        return cls(parse_travel_times(text), network, speeds)
+
+    # ------------------------------------------------------------------ times
+    def prior_at(self, t: float) -> np.ndarray:
+        """The prior's seconds per edge at ``t``: the file's bin, or free flow."""
+        return self.table.at(t) if self.table is not None else self.free
+
+    def times_at(self, t: float) -> np.ndarray:
+        """The seconds per edge the methods plan with at ``t``."""
+        self.network_at(t)
+        return self._scale * self.free
+
+    def traversed(self, vehicle: int, edge: int, t_in: float, t_out: float) -> None:
+        """A vehicle drove the whole of ``edge`` from ``t_in`` to ``t_out`` without stopping."""
+        if not t_out > t_in:
+            return
+        self.traversals.append((vehicle, edge, t_in, t_out))
+        if self.online is not None:
+            self.online.add(edge, t_in, t_out, float(self.prior_at(t_in)[edge]))
+
+    # ------------------------------------------------------------------ the planning network
+    def network_at(self, t: float) -> RoadNetwork:
+        """The planning network at ``t`` (rebuilt at a file's bin change or an online refresh)."""
+        if self.identity:
+            return self.net
+        if self.online is not None:
+            key: object = math.floor(t / self.spec.refresh_s)
+        else:
+            assert self.table is not None
+            key = self.table.bin(t)
+        if key != self._key:
+            w0 = _time.perf_counter()
+            prior = self.prior_at(t)
+            if self.online is not None:
+                times, self.rho, _ = self.online.estimate(t, prior)
+            else:
+                times = prior
+            lengths = times * self.v_ref
+            self._pnet = replace(self.net, name=f"{self.net.name} ({self.spec.kind} times)", edge_length=lengths,
+                                 edge_shapes=None)
+            self._scale = lengths / np.asarray(self.net.edge_length)
+            self._pass_cache.clear()
+            self._key = key
+            self.refreshes += 1
+            self.refresh_wall_s += _time.perf_counter() - w0
+        return self._pnet
+
+    def to_planning(self, p: Point) -> Point:
+        """``p`` on the planning network (an interior point's offset scaled with its edge)."""
+        if self.identity or p.edge < 0:
+            return p
+        return Point(-1, p.edge, p.offset * float(self._scale[p.edge]))
+
+    def to_road(self, e: int, x: float) -> float:
+        """A planning offset on edge ``e`` back in road meters (its ends exactly)."""
+        if self.identity:
+            return x
+        if x <= _SNAP:
+            return 0.0
+        full = float(self._pnet.edge_length[e])
+        if x >= full - _SNAP:
+            return float(self.net.edge_length[e])
+        return min(x / float(self._scale[e]), float(self.net.edge_length[e]))
+
+    def route(self, t: float, x: Point, y: Point) -> list[tuple[int, float, float]]:
+        """The fastest route from ``x`` to ``y`` under the model at ``t``, in road meters."""
+        if self.identity:
+            return self.net.route(x, y)
+        pnet = self.network_at(t)
+        out: list[tuple[int, float, float]] = []
+        for e, a, b in pnet.route(self.to_planning(x), self.to_planning(y)):
+            ra = x.offset if (x.edge == e and a > _SNAP and not out) else self.to_road(e, a)
+            rb = y.offset if (y.edge == e and b < float(pnet.edge_length[e]) - _SNAP) else self.to_road(e, b)
+            out.append((e, ra, rb))
+        return out
+
+    def distance(self, t: float, x: Point, y: Point) -> float:
+        """Planning meters from ``x`` to ``y`` at ``t`` (seconds at ``v_ref`` times ``v_ref``)."""
+        return self.network_at(t).distance(self.to_planning(x), self.to_planning(y))
+
+    def view(self, state: StateView) -> StateView:
+        """``state`` as the methods see it: on the planning network at its time."""
+        if self.identity:
+            return state
+        pnet = self.network_at(state.time)
+        vehicles = {j: v._replace(position=self.to_planning(v.position)) for j, v in state.vehicles.items()}
+        waiting, onboard = self._passengers(state.waiting), self._passengers(state.onboard)
+        return StateView(state.time, pnet, MappingProxyType(vehicles), MappingProxyType(waiting),
+                         MappingProxyType(onboard))
+
+    def _passengers(self, views: Mapping[int, PassengerView]) -> dict[int, PassengerView]:
+        out = {}
+        for i, p in views.items():
+            hit = self._pass_cache.get(i)
+            if hit is None or hit[0] is not p:
+                q = replace(p, origin=self.to_planning(p.origin),
+                            destination=None if p.destination is None else self.to_planning(p.destination))
+                hit = (p, q)
+                self._pass_cache[i] = hit
+            out[i] = hit[1]
+        return out
+
+    # ------------------------------------------------------------------ what the run learned
+    def figures(self) -> dict[str, float | int | str]:
+        """The model's facts for the run summary."""
+        out: dict[str, float | int | str] = {"model": str(self.spec), "traversals": len(self.traversals),
+                                             "refreshes": self.refreshes, "refresh_wall_s": self.refresh_wall_s}
+        if self.table is not None:
+            out["file_coverage"] = self.table.coverage
+        if self.online is not None:
+            out["level"] = self.rho
+        return out
+
+    def notes(self) -> list[str]:
+        if self.identity:
+            return []
+        out = [f"travel times: {self.spec}; {self.refreshes} planning tables built in {self.refresh_wall_s:.2f} s"]
+        if self.table is not None:
+            out.append(f"travel times file: {self.table.coverage:.0%} of the edges have a time"
+                       + (f"; {self.table.unknown_edges} rows name edges not in the network"
+                          if self.table.unknown_edges else ""))
+        if self.online is not None:
+            out.append(f"travel times online: {len(self.traversals)} traversals observed; network level at the "
+                       f"last refresh {self.rho:.2f} times the prior")
+        return out
+
+    def traversal_table(self) -> pd.DataFrame:
+        """Every traversal the engine reported: vehicle, edge id, enter and leave times (s)."""
+        df = pd.DataFrame(self.traversals, columns=["vehicle", "edge", "enter_s", "leave_s"])
+        df["edge"] = [self.net.edge_ids[e] for e in df["edge"]]
+        return df
+
+
+__all__ = ["KINDS", "TIME_COLUMNS", "EdgeTimes", "OnlineEstimate", "TravelModel", "TravelTimeSpec",
+           "calibrated_times", "free_times", "parse_travel_times", "read_times", "times_csv"]

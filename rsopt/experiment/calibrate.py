@@ -1,0 +1,66 @@
+"""``rsopt calibrate``: per-edge, per-bin travel times measured in a run, for ``--travel-times file:PATH``.
+
+One run of a simple dispatcher (``gh`` by default) on the instance, in the engine asked for (SUMO by
+default): every whole-edge traversal the engine reports goes into a times table
+(:func:`~rsopt.core.traveltimes.calibrated_times`), written as the CSV the travel-time model reads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from rsopt.core.instances import InstanceLike
+from rsopt.core.methods import make_policy, parse_variant
+from rsopt.core.model import Objective
+from rsopt.core.records import RunResult
+from rsopt.core.traveltimes import calibrated_times, times_csv
+from rsopt.engines.base import RunOptions, load_engine, stop_rule
+from rsopt.experiment.files import atomic_write
+from rsopt.experiment.runner import run_policy
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The times table of a run, its facts, and the run itself."""
+
+    table: pd.DataFrame
+    facts: dict[str, Any]
+    result: RunResult
+
+    def describe(self) -> str:
+        f = self.facts
+        observed = int((self.table["n"] > 0).sum())
+        return (f"{f['traversals']} traversals of {f['edges_observed']} of {f['edges']} edges "
+                f"(coverage {f['coverage']:.0%}); observed / free-flow time per edge: median {f['ratio_median']:.2f}, "
+                f"10-90% {f['ratio_p10']:.2f}-{f['ratio_p90']:.2f}; {observed} observed rows of {len(self.table)} in "
+                f"{f['bins']} bins of {f['bin_s']:g} s")
+
+
+def calibrate(instance: InstanceLike, method: str, *, seed: int, omega: float, opts: RunOptions,
+              bin_s: float) -> Calibration:
+    """Run ``method`` on ``instance`` with ``opts`` and measure the times of the edges its vehicles drove."""
+    variant = parse_variant(method)
+    policy = make_policy(variant.method, dict(variant.overrides))
+    engine = load_engine(opts.engine)
+    engine.check(opts)
+    result = run_policy(instance, policy, engine, seed=seed, objective=Objective(omega=omega), opts=opts,
+                        stop=stop_rule(instance, opts), monitor=None)
+    if result.traversals is None:
+        raise RuntimeError(f"engine {opts.engine!r} reported no traversals")
+    v_ref = float(max(result.fleet.speed)) if len(result.fleet) else 1.0
+    table, raw = calibrated_times(result.traversals, result.network, v_ref, bin_s)
+    facts: dict[str, Any] = {**raw, "bin_s": bin_s, "bins": int(table["from_s"].nunique()), "method": variant.label,
+             "engine": opts.engine, "seed": seed, "instance": instance.name}
+    return Calibration(table, facts, result)
+
+
+def write_calibration(path: Path, cal: Calibration) -> None:
+    """The table as CSV at ``path``, written whole or not at all."""
+    atomic_write(path, times_csv(cal.table))
+
+
+__all__ = ["Calibration", "calibrate", "write_calibration"]
