@@ -33,7 +33,7 @@ from rsopt.core.methods import method_names
 from rsopt.core.model import Objective
 from rsopt.core.records import EndKind, EndReason
 from rsopt.engines.base import MEASURES, RunOptions, load_engine
-from rsopt.experiment.spec import OPTION_FLAGS, Experiment, InstanceRef, check_baseline
+from rsopt.experiment.spec import OPTION_FLAGS, Experiment, InstanceRef, check_baseline, parse_seeds
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -88,9 +88,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     opts = _run_options(args)
     load_engine(opts.engine).check(opts)
     instance = _load_instance(args)
-    print(f"rsopt: calibrating {instance.name} with {args.method} in engine {opts.engine}, seed {args.seed}",
+    seeds = parse_seeds(args.seeds)
+    print(f"rsopt: calibrating {instance.name} with {args.method} in engine {opts.engine}, seeds {args.seeds}",
           file=sys.stderr)
-    cal = calibrate(instance, args.method, seed=args.seed, omega=args.omega, opts=opts, bin_s=args.bin)
+    cal = calibrate(instance, args.method, seeds=seeds, omega=args.omega, opts=opts, bin_s=args.bin)
     write_calibration(out, cal)
     print(f"{instance.name}: {cal.describe()}")
     print(f"wrote {out}")
@@ -404,10 +405,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from rsopt.experiment.sweep import console_table
 
     seeds = tuple(parse_seeds(args.seeds)) if args.seeds else None
-    exp = plan(args.quick, seeds)
+    exp = plan(args.quick, seeds, engine=args.engine, travel_times=args.travel_times)
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the reproduction")
-    runs, code = _sweep(exp, args, preface=PaperPreface(args.quick))
+    load_engine(args.engine).check(exp.options)
+    preface = PaperPreface(args.quick, engine=args.engine, travel_times=args.travel_times)
+    runs, code = _sweep(exp, args, preface=preface)
     if len(runs):
         print(console_table(runs, exp.baseline))
     print(f"wrote {Path(args.out) / 'report.md'} (the paper's tables beside ours, each claim checked), runs.csv")
@@ -587,6 +590,10 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run the paper's settings (spec §6) on the shipped instances and write a "
                        "report with the paper's numbers and ours side by side, every claim checked.")
     p.add_argument("--quick", action="store_true", help="a reduced grid (1 seed, shorter NYC runs): ~10 min")
+    p.add_argument("--engine", default="builtin",
+                   help="what moves the vehicles: builtin (default) or sumo (as the paper's own experiments)")
+    p.add_argument("--travel-times", default="free", metavar="MODEL",
+                   help="the travel times the methods plan on (free, file:PATH, online[:...]; docs/traveltimes.md)")
     p.add_argument("--seeds", help="seeds (default 1-3, or 1 with --quick)")
     p.add_argument("--out", default="runs/reproduce", help="folder of the reproduction (default runs/reproduce)")
     p.add_argument("--workers", type=int, help="parallel runs (default: the number of cores)")
@@ -613,7 +620,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--network", help="your own SUMO (.net.xml[.gz]) or OpenStreetMap (.osm[.xml][.gz]) file")
     p.add_argument("--trips", help="your own TLC-style trip CSV, matched to --network")
     p.add_argument("--method", default="gh", help="the dispatcher whose vehicles measure the network (default gh)")
-    p.add_argument("--seed", type=int, default=1, help="seed of the demand and the fleet (default 1)")
+    p.add_argument("--seeds", default="901", help="seeds of the runs whose traversals are pooled: a list 901,902 "
+                   "or a range 901-903 (default 901: use seeds no comparison measures on)")
     p.add_argument("--omega", type=float, default=0.5, help="the method's omega (default 0.5)")
     p.add_argument("--bin", type=float, default=900.0, metavar="SECONDS",
                    help="width of the time bins (default 900)")

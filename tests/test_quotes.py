@@ -68,6 +68,16 @@ def test_tables_are_written_and_checked(tmp_path: Path, capsys: pytest.CaptureFi
     assert main(["quote", str(doc)]) == 0
 
 
+def test_a_sweep_agrees_with_itself(tmp_path: Path) -> None:
+    """The agreement of a folder with itself: every ratio of ratios is 1 and the order is the same (tau 1)."""
+    doc = _doc(tmp_path, "<!-- rsopt quote agreement FOLDER FOLDER labels=a,b -->\n<!-- rsopt end -->\n")
+    assert write([doc]) == [doc]
+    text = doc.read_text()
+    assert "| `rhc` | 0.705 | 0.705 | 1.000 " in text and "| `fh-milp` | 0.863 | 0.863 | 1.000 " in text
+    assert "| b | `rhc` < `fh-milp` | 1.00 |" in text
+    assert check([doc]) == []
+
+
 @pytest.mark.parametrize(("body", "message"), [
     ("<!-- rsopt quote ratio FOLDER rhc -->x<!-- rsopt end -->", "'rhc' is not VARIANT/REFERENCE"),
     ("<!-- rsopt quote median FOLDER rhc -->x<!-- rsopt end -->", "cannot read the quote 'median"),

@@ -110,7 +110,7 @@ def test_chain_network_has_no_useful_component(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("name", "content", "problem"),
     [
-        ("truncated.net.xml.gz", gzip.compress(b"<net version='1.20'><edge id='a'")[:20], "not a readable"),
+        ("truncated.net.xml.gz", gzip.compress(b"<net version='1.20'><edge id='a'", mtime=0)[:20], "not a readable"),
         ("text.net.xml", b"this is not xml at all", "not a readable"),
         ("routes.net.xml", b"<routes></routes>", "no junctions or no edges"),
         ("walk.net.xml", None, "no edge open to passenger"),

@@ -196,10 +196,10 @@ def _csv_rows(name: str) -> pd.DataFrame:
         raise InputError(f"travel times file {name!r}: not a CSV ({str(exc).splitlines()[0][:120]})",
                          param="travel_times") from None
     df.columns = [str(c).strip() for c in df.columns]
-    missing = [c for c in TIME_COLUMNS if c not in df.columns]
-    if "time_s" in missing or "edge" in missing:
+    missing = [c for c in ("edge", "time_s") if c not in df.columns]
+    if missing:
         raise InputError(f"travel times file {name!r}: columns {', '.join(missing)} missing (expected "
-                         f"{', '.join(TIME_COLUMNS)})", param="travel_times")
+                         f"{', '.join(TIME_COLUMNS)}; from_s and to_s may be left out)", param="travel_times")
     out = pd.DataFrame({"edge": df["edge"].astype(str).str.strip()})
     for col, default in (("from_s", -math.inf), ("to_s", math.inf), ("time_s", math.nan)):
         values = pd.to_numeric(df[col], errors="coerce") if col in df.columns else default
@@ -293,8 +293,12 @@ class OnlineEstimate:
     def add(self, edge: int, t_in: float, t_out: float, prior_s: float) -> None:
         self.window.append((edge, t_in, t_out, prior_s))
 
-    def estimate(self, t: float, prior: np.ndarray) -> tuple[np.ndarray, float, int]:
-        """The times at ``t``, the network's level ρ and the number of traversals used."""
+    def estimate(self, t: float, prior: np.ndarray, fixed: np.ndarray) -> tuple[np.ndarray, float, int]:
+        """The times at ``t``, the network's level ρ and the number of traversals used.
+
+        ``fixed`` edges keep the prior: the engine reports no traversal of them (SUMO's connection
+        edges, whose driving time it counts with the edge before them).
+        """
         cut = t - self.spec.window_s
         self.window = [w for w in self.window if w[2] > cut]
         if not self.window:
@@ -305,7 +309,7 @@ class OnlineEstimate:
         n = np.bincount(edge, minlength=len(prior)).astype(np.float64)
         total = np.bincount(edge, weights=obs, minlength=len(prior))
         k = self.spec.prior_weight
-        return (k * rho * prior + total) / (k + n), rho, len(a)
+        return np.where(fixed, prior, (k * rho * prior + total) / (k + n)), rho, len(a)
 
 
 # ------------------------------------------------------------------------------------------ the model
@@ -316,8 +320,11 @@ class TravelModel:
     policies :meth:`view` of their state and drive :meth:`route`.
     """
 
-    def __init__(self, spec: TravelTimeSpec, network: RoadNetwork, speeds: Iterable[float]) -> None:
+    def __init__(self, spec: TravelTimeSpec, network: RoadNetwork, speeds: Iterable[float],
+                 fixed: np.ndarray | None = None) -> None:
         self.spec, self.net = spec, network
+        #: Edges the engine never reports (``online`` keeps their prior).
+        self.fixed = np.zeros(network.n_edges, dtype=bool) if fixed is None else np.asarray(fixed, dtype=bool)
         speeds = [float(s) for s in speeds]
         self.v_ref = max(speeds) if speeds else 1.0
         self.free = free_times(network, self.v_ref)
@@ -334,8 +341,9 @@ class TravelModel:
         self.traversals: list[tuple[int, int, float, float]] = []  # (vehicle, edge, enter, leave)
 
     @classmethod
-    def for_run(cls, text: str, network: RoadNetwork, speeds: Iterable[float]) -> TravelModel:
-        return cls(parse_travel_times(text), network, speeds)
+    def for_run(cls, text: str, network: RoadNetwork, speeds: Iterable[float],
+                fixed: np.ndarray | None = None) -> TravelModel:
+        return cls(parse_travel_times(text), network, speeds, fixed)
 
     # ------------------------------------------------------------------ times
     def prior_at(self, t: float) -> np.ndarray:
@@ -369,7 +377,7 @@ class TravelModel:
             w0 = _time.perf_counter()
             prior = self.prior_at(t)
             if self.online is not None:
-                times, self.rho, _ = self.online.estimate(t, prior)
+                times, self.rho, _ = self.online.estimate(t, prior, self.fixed)
             else:
                 times = prior
             lengths = times * self.v_ref

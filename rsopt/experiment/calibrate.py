@@ -7,6 +7,7 @@ default): every whole-edge traversal the engine reports goes into a times table
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,11 +26,11 @@ from rsopt.experiment.runner import run_policy
 
 @dataclass(frozen=True)
 class Calibration:
-    """The times table of a run, its facts, and the run itself."""
+    """The times table of the runs, its facts, and the runs themselves."""
 
     table: pd.DataFrame
     facts: dict[str, Any]
-    result: RunResult
+    results: tuple[RunResult, ...]
 
     def describe(self) -> str:
         f = self.facts
@@ -40,22 +41,30 @@ class Calibration:
                 f"{f['bins']} bins of {f['bin_s']:g} s")
 
 
-def calibrate(instance: InstanceLike, method: str, *, seed: int, omega: float, opts: RunOptions,
+def calibrate(instance: InstanceLike, method: str, *, seeds: Sequence[int], omega: float, opts: RunOptions,
               bin_s: float) -> Calibration:
-    """Run ``method`` on ``instance`` with ``opts`` and measure the times of the edges its vehicles drove."""
+    """Run ``method`` on ``instance`` with ``opts``, once per seed, and measure the times of the edges its
+    vehicles drove (the traversals of all seeds pooled)."""
     variant = parse_variant(method)
-    policy = make_policy(variant.method, dict(variant.overrides))
     engine = load_engine(opts.engine)
     engine.check(opts)
-    result = run_policy(instance, policy, engine, seed=seed, objective=Objective(omega=omega), opts=opts,
-                        stop=stop_rule(instance, opts), monitor=None)
-    if result.traversals is None:
-        raise RuntimeError(f"engine {opts.engine!r} reported no traversals")
-    v_ref = float(max(result.fleet.speed)) if len(result.fleet) else 1.0
-    table, raw = calibrated_times(result.traversals, result.network, v_ref, bin_s)
-    facts: dict[str, Any] = {**raw, "bin_s": bin_s, "bins": int(table["from_s"].nunique()), "method": variant.label,
-             "engine": opts.engine, "seed": seed, "instance": instance.name}
-    return Calibration(table, facts, result)
+    results = []
+    for seed in seeds:
+        policy = make_policy(variant.method, dict(variant.overrides))
+        result = run_policy(instance, policy, engine, seed=seed, objective=Objective(omega=omega), opts=opts,
+                            stop=stop_rule(instance, opts), monitor=None)
+        if result.traversals is None:
+            raise RuntimeError(f"engine {opts.engine!r} reported no traversals")
+        results.append(result)
+    first = results[0]
+    v_ref = float(max(first.fleet.speed)) if len(first.fleet) else 1.0
+    traversals = pd.concat([r.traversals for r in results if r.traversals is not None], ignore_index=True)
+    # The instance's own road network: SUMO's connection edges (turns) are reported with the edge before them.
+    table, raw = calibrated_times(traversals, instance.network, v_ref, bin_s)
+    facts: dict[str, Any] = {**raw, "bin_s": bin_s, "bins": int(table["from_s"].nunique()),
+                             "method": variant.label, "engine": opts.engine, "seeds": list(seeds),
+                             "instance": instance.name}
+    return Calibration(table, facts, tuple(results))
 
 
 def write_calibration(path: Path, cal: Calibration) -> None:

@@ -31,6 +31,12 @@ rewrites them. The kinds:
 ``methods FOLDER [setting=TEXT] [columns=A,B]``
     a table of the means over seeds of ``columns`` per variant (default: the cohort's W, Y, WS and
     passengers left unserved).
+``agreement REF FOLDER... [baseline=V] [variants=A,B] [labels=A,B]``
+    whether other sweeps rank the methods as ``REF`` does (each folder one setting, the same seeds):
+    per variant, its paired ratio to ``baseline`` in each folder (geometric mean), and per other folder
+    the ratio of that ratio to REF's, seed by seed, with its interval adjusted (Bonferroni) over all
+    those ratios of ratios, bold where it clears 1; then the order of the variants in each folder and
+    Kendall's tau against REF's.
 
 The metric defaults to the one the folder's report compares on (``sweep.json``).
 """
@@ -45,11 +51,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
+from scipy.stats import kendalltau
 
 from rsopt.core.errors import InputError
 from rsopt.experiment.report import md_table, report_stats, versus_verdict
-from rsopt.experiment.stats import DEFAULT_METRIC, Comparison, claim_verdict, metric_name
+from rsopt.experiment.stats import DEFAULT_METRIC, Comparison, claim_verdict, metric_name, summarize
 from rsopt.experiment.store import SweepStore, finished_records
 from rsopt.experiment.sweep import Preface, preface_from_json, read_sweep_doc, spec_from_json, tables
 
@@ -59,7 +67,9 @@ HEADERS = {"cohort_wait_min": "W (min)", "cohort_travel_min": "Y (min)", "cohort
            "cohort_unserved": "unserved", "cohort_size": "cohort", "mean_wait_min": "W (min)",
            "mean_travel_min": "Y (min)", "weighted_sum": "WS", "occupancy": "occupancy",
            "mean_detour": "detour", "waiting_at_end": "waiting at end", "decision_ms_median": "decision ms median",
-           "decision_ms_p95": "decision ms p95", "wall_s": "run wall s"}
+           "decision_ms_p95": "decision ms p95", "wall_s": "run wall s",
+           "pickup_error_mean_s": "pickup error s", "pickup_abs_error_mean_s": "pickup abs error s",
+           "dropoff_error_mean_s": "drop-off error s", "dropoff_abs_error_mean_s": "drop-off abs error s"}
 METHOD_COLUMNS = ("cohort_wait_min", "cohort_travel_min", "cohort_weighted_sum", "cohort_unserved")
 
 
@@ -154,9 +164,12 @@ def render(q: Quote, load: Callable[[Path], Folder]) -> str:
             return _preface(load(base / pos[0]))
         if kind == "methods" and len(pos) == 1:
             return _methods(load(base / pos[0]), opts, block=q.body.startswith("\n"))
+        if kind == "agreement" and len(pos) >= 2:
+            return _agreement([load(base / p) for p in pos], opts)
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
-    raise InputError(f"{where}: cannot read the quote {q.args!r} (kinds: ratios, ratio, mean, methods, preface)")
+    raise InputError(f"{where}: cannot read the quote {q.args!r} (kinds: ratios, ratio, mean, methods, preface, "
+                     "agreement)")
 
 
 def check(docs: Sequence[Path], load: Callable[[Path], Folder] | None = None) -> list[str]:
@@ -298,7 +311,7 @@ def _preface(f: Folder) -> str:
 
 
 def _digits(col: str) -> int:
-    return 1 if col.endswith("unserved") else 4 if col.endswith("weighted_sum") else 2
+    return 1 if col.endswith(("unserved", "error_mean_s")) else 4 if col.endswith("weighted_sum") else 2
 
 
 def _methods(f: Folder, opts: Mapping[str, str], *, block: bool) -> str:
@@ -311,3 +324,57 @@ def _methods(f: Folder, opts: Mapping[str, str], *, block: bool) -> str:
         rows.append([f"`{v}`", str(n), *[_f(_column_mean(f, s, v, c), _digits(c)) for c in cols]])
     table = md_table(header, rows)
     return f"\n{table}\n" if block else table
+
+
+def _agreement(folders: Sequence[Folder], opts: Mapping[str, str]) -> str:
+    ref_folder = folders[0]
+    base = opts.get("baseline") or ref_folder.baseline
+    if not base:
+        raise InputError("the reference sweep has no baseline; give baseline=")
+    labels = opts["labels"].split(",") if "labels" in opts else [f.path.name for f in folders]
+    if len(labels) != len(folders):
+        raise InputError(f"labels= names {len(labels)} folders; the quote has {len(folders)}")
+    rel: list[pd.DataFrame] = []  # per folder, variant and seed: the metric over the baseline's
+    for f, label in zip(folders, labels, strict=True):
+        s = f.setting(opts.get("setting"))
+        ok = f.runs[(f.runs["setting"] == s) & (f.runs["status"] == "ok")]
+        table = ok.pivot_table(index="seed", columns="variant", values=f.metric, aggfunc="first")
+        if base not in table.columns:
+            raise InputError(f"{str(f.path)!r}: no variant {base!r}")
+        ratios = table.drop(columns=[base]).div(table[base], axis=0)
+        long = ratios.reset_index().melt(id_vars="seed", var_name="variant", value_name="rel").dropna()
+        rel.append(long.assign(setting=label, status="ok"))
+    runs = pd.concat(rel, ignore_index=True)
+    present = [set(r["variant"]) for r in rel]
+    variants = opts["variants"].split(",") if "variants" in opts else [
+        v for v in dict.fromkeys(rel[0]["variant"]) if all(v in p for p in present)]
+    comps = [Comparison(label, v, labels[0], v, "rel") for label in labels[1:] for v in variants]
+    stats = summarize(runs, comps).set_index(["setting", "variant"])
+    geo = {(lab, v): _geomean(runs, lab, v) for lab in labels for v in variants}
+    header = ["method", *[f"{lab}: / `{base}`" for lab in labels], *[f"{lab} / {labels[0]}" for lab in labels[1:]]]
+    rows = []
+    for v in variants:
+        cells = [f"`{v}`", *[_f(geo[(lab, v)]) for lab in labels]]
+        for lab in labels[1:]:
+            r = stats.loc[(lab, v)].to_dict()
+            text = _cell(r)
+            cells.append(f"**{text}**" if versus_verdict(r) != "inconclusive" else text)
+        rows.append(cells)
+    order = {lab: sorted(variants, key=lambda v, lab=lab: geo[(lab, v)]) for lab in labels}
+    rank_rows = []
+    for lab in labels:
+        tau = kendalltau([geo[(labels[0], v)] for v in variants], [geo[(lab, v)] for v in variants]).statistic
+        rank_rows.append([lab, " < ".join(f"`{v}`" for v in order[lab]), _f(float(tau), 2)])
+    m = int(stats["m"].iloc[0]) if len(stats) else 0
+    caption = (f"Per method, the geometric mean over seeds of its paired ratio of {metric_name(ref_folder.metric)} "
+               f"to `{base}` in each sweep; then, seed by seed, that ratio in a sweep over the same in "
+               f"{labels[0]}: geometric mean [interval adjusted for its m = {m} comparisons], bold where it "
+               "clears 1 (the sweep ranks the method differently from " + labels[0] + ").")
+    ranks = md_table(["sweep", f"methods by their ratio to `{base}`, best first", f"Kendall's tau with {labels[0]}"],
+                     rank_rows)
+    return f"\n{md_table(header, rows)}\n\n{caption}\n\n{ranks}\n"
+
+
+def _geomean(runs: pd.DataFrame, setting: str, variant: str) -> float:
+    r = runs[(runs["setting"] == setting) & (runs["variant"] == variant)]["rel"].to_numpy(dtype=float)
+    return float(np.exp(np.log(r).mean())) if len(r) and (r > 0).all() else math.nan

@@ -72,8 +72,12 @@ class PaperRow:
     WS: float
 
 
-def settings(quick: bool) -> dict[str, Setting]:
-    """The paper's settings; ``quick`` shortens the NYC runs (fewer deliveries) to fit 10 minutes."""
+def settings(quick: bool, engine: str = "builtin", travel_times: str = "free") -> dict[str, Setting]:
+    """The paper's settings; ``quick`` shortens the NYC runs (fewer deliveries) to fit 10 minutes.
+
+    ``engine`` moves the vehicles (the paper's own experiments ran in SUMO) and ``travel_times`` is the
+    model the methods plan on (:mod:`rsopt.core.traveltimes`).
+    """
     nyc16 = 16.0  # the paper's NYC rate (spec §6), not the instances' real rates
     s = {
         "AA-7": Setting("AA-7", "aa-downtown", RunOptions(), "Ann Arbor, Poisson 3/min, 7 vehicles, 30 measured"),
@@ -89,7 +93,8 @@ def settings(quick: bool) -> dict[str, Setting]:
                                "NYC midtown, 1000 requests in about 1.2 h (13.9/min), 38 vehicles, 900 delivered"),
     }
     # The paper's rule: each method's first K deliveries after the warm-up (not the cohort of rsopt compare).
-    s = {k: replace(st, options=replace(st.options, measure="first-k")) for k, st in s.items()}
+    s = {k: replace(st, options=replace(st.options, measure="first-k", engine=engine, travel_times=travel_times))
+         for k, st in s.items()}
     if quick:  # shorter NYC runs; the descriptions say so
         for name, n in (("NYC-8", 30), ("NYC-28", 40), ("NYC-38", 40)):
             st = s[name]
@@ -132,10 +137,11 @@ VERSUS = {"T2": "AA-7", "T5": "NYC-8", "T7": "NYC-28", "T10": "NYC-38-1000"}
 FLEETS = {"T3": ("AA-4", "AA-7"), "T8": ("NYC-28", "NYC-38")}
 
 
-def plan(quick: bool, seeds: tuple[int, ...] | None = None) -> Experiment:
+def plan(quick: bool, seeds: tuple[int, ...] | None = None, engine: str = "builtin",
+         travel_times: str = "free") -> Experiment:
     """The runs of the reproduction: ω sweeps of RHC, RHC against GH, and the fleet comparisons."""
     seeds = seeds or ((1,) if quick else (1, 2, 3))
-    st = settings(quick)
+    st = settings(quick, engine, travel_times)
     rhc = {m: variant(m) for m in RHC}
     gh = {m: variant(m) for m in GH}
     wanted: dict[tuple[str, float, str], Variant] = {}
@@ -158,8 +164,11 @@ def plan(quick: bool, seeds: tuple[int, ...] | None = None) -> Experiment:
     variants = tuple(dict.fromkeys(v for v in wanted.values()))
     return Experiment(
         instances=tuple(dict.fromkeys(x.instance for x in st.values())), variants=variants, seeds=seeds,
-        omegas=OMEGAS, options=RunOptions(), baseline=BASELINE, run_timeout=1800.0,
-        title="Reproduction of Chen & Cassandras (spec §6)" + (" — quick grid" if quick else ""),
+        omegas=OMEGAS, options=RunOptions(engine=engine, travel_times=travel_times), baseline=BASELINE,
+        run_timeout=1800.0,
+        title="Reproduction of Chen & Cassandras (spec §6)" + (" — quick grid" if quick else "")
+        + (f", engine {engine}" if engine != "builtin" else "")
+        + (f", travel times {travel_times}" if travel_times != "free" else ""),
         explicit=tuple(specs),
     )
 
@@ -202,25 +211,30 @@ class PaperPreface:
 
     quick: bool
     metric: str = DEFAULT_METRIC
+    engine: str = "builtin"
+    travel_times: str = "free"
 
     def comparisons(self, runs: pd.DataFrame) -> list[Comparison]:
-        return claim_comparisons(runs, settings(self.quick), self.metric)
+        return claim_comparisons(runs, settings(self.quick, self.engine, self.travel_times), self.metric)
 
     def text(self, runs: pd.DataFrame, stats: pd.DataFrame) -> str:
-        return paper_report(runs, self.quick, stats, self.metric)
+        return paper_report(runs, self.quick, stats, self.metric, engine=self.engine, travel_times=self.travel_times)
 
     def to_json(self) -> dict[str, Any]:
-        return {"kind": "reproduce", "quick": self.quick, "metric": self.metric}
+        out: dict[str, Any] = {"kind": "reproduce", "quick": self.quick, "metric": self.metric}
+        if self.engine != "builtin" or self.travel_times != "free":  # older records name neither
+            out.update(engine=self.engine, travel_times=self.travel_times)
+        return out
 
 
 def paper_report(runs: pd.DataFrame, quick: bool, stats: pd.DataFrame | None = None,
-                 metric: str = DEFAULT_METRIC) -> str:
+                 metric: str = DEFAULT_METRIC, *, engine: str = "builtin", travel_times: str = "free") -> str:
     """The paper-against-ours tables and the verdict on every qualitative claim of spec §6.
 
     ``stats`` holds the comparisons of the whole report (:func:`rsopt.experiment.report.report_stats`
     with the claims' as extra); by default the claims' and the settings' against :data:`BASELINE`.
     """
-    st = settings(quick)
+    st = settings(quick, engine, travel_times)
     out = ["## The paper's tables and ours", "",
            "Ours: mean over seeds of the runs that finished. `rhc` is our chosen readings, `rhc-paper` the spec's "
            "literal ones; `gh-paper` is the paper's GH read literally (own waiting only), `gh` spec §5's stronger "

@@ -197,7 +197,8 @@ def preface_from_json(doc: Mapping[str, Any] | None) -> Preface | str | None:
     if doc.get("kind") == "reproduce":
         from rsopt.experiment.reproduce import PaperPreface
 
-        return PaperPreface(quick=bool(doc["quick"]), metric=str(doc.get("metric") or DEFAULT_METRIC))
+        return PaperPreface(quick=bool(doc["quick"]), metric=str(doc.get("metric") or DEFAULT_METRIC),
+                            engine=str(doc.get("engine", "builtin")), travel_times=str(doc.get("travel_times", "free")))
     return str(doc.get("text", ""))
 
 

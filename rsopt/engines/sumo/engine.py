@@ -106,7 +106,9 @@ def _run(
                                   cmd, folder)
         else:
             cmd = sumo_command(sn, routes, folder, settings, seed=seed, end_s=limit + 10)
-            travel = TravelModel.for_run(opts.travel_times, sn.network, fleet2.speed)
+            # Connection edges (turns): their driving time is reported with the edge before them.
+            connection = np.array(["->" in eid for eid in sn.network.edge_ids], dtype=bool)
+            travel = TravelModel.for_run(opts.travel_times, sn.network, fleet2.speed, connection)
             with captured_stderr(folder / "sumo-stderr.log"):
                 result = CoSimulation(sim, sn, fleet2, requests2, policy, objective, stop, seed, settings, monitor,
                                       opts.check, travel).run(cmd, folder)

@@ -1,0 +1,236 @@
+"""The travel-time model (issue 21): its spec, its files, the planning network, and what engines do with it."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import instances  # noqa: F401  (registers the shipped instances)
+from rsopt.core.errors import InputError
+from rsopt.core.instances import get_instance
+from rsopt.core.methods import parse_variant
+from rsopt.core.metrics import summarize
+from rsopt.core.model import Objective
+from rsopt.core.network import Point, RoadNetwork
+from rsopt.core.traveltimes import (
+    TravelModel,
+    TravelTimeSpec,
+    calibrated_times,
+    parse_travel_times,
+    read_times,
+    times_csv,
+)
+from rsopt.engines.base import RunOptions
+from rsopt.experiment.calibrate import calibrate
+from rsopt.experiment.runner import run
+from rsopt.experiment.spec import RunSpec
+from tests.helpers import random_point
+
+NYC = get_instance("nyc-10x10")
+OPTS = dict(end_time_s=2400.0)
+
+
+def slow_file(tmp_path: Path, net: RoadNetwork, speed: float, *, lo: float = 1.5, hi: float = 3.0,
+              seed: int = 0, name: str = "slow.csv") -> tuple[Path, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    times = net.edge_length / speed * rng.uniform(lo, hi, net.n_edges)
+    path = tmp_path / name
+    pd.DataFrame({"edge": net.edge_ids, "from_s": 0.0, "to_s": 1e6, "time_s": times}).to_csv(path, index=False)
+    return path, times
+
+
+# ------------------------------------------------------------------------------------------ the spec
+@pytest.mark.parametrize("text, spec", [
+    ("free", TravelTimeSpec()),
+    ("file:a/b.csv", TravelTimeSpec("file", "a/b.csv")),
+    ("online", TravelTimeSpec("online")),
+    ("online:refresh_s=60+prior=x.csv", TravelTimeSpec("online", "x.csv", refresh_s=60.0)),
+])
+def test_specs_parse_and_print_back(text: str, spec: TravelTimeSpec) -> None:
+    assert parse_travel_times(text) == spec
+    assert parse_travel_times(str(spec)) == spec
+
+
+@pytest.mark.parametrize("text, words", [
+    ("slow", "one of free"), ("file:", "needs a path"), ("online:speed=3", "no setting 'speed'"),
+    ("online:refresh_s=-1", "not > 0"), ("online:refresh_s", "not name=value"), ("free:x", "takes no settings"),
+])
+def test_bad_specs_get_one_line(text: str, words: str) -> None:
+    with pytest.raises(InputError, match=words) as err:
+        parse_travel_times(text)
+    assert "\n" not in str(err.value) and err.value.param == "travel_times"
+    with pytest.raises(InputError):
+        RunOptions(travel_times=text)
+
+
+# ------------------------------------------------------------------------------------------ the files
+def test_a_times_file_fills_bins_and_edges(tmp_path: Path) -> None:
+    net = NYC.network
+    free = net.edge_length / 10.0
+    e0, e1 = net.edge_ids[0], net.edge_ids[1]
+    path = tmp_path / "t.csv"
+    path.write_text(f"edge,from_s,to_s,time_s\n{e0},0,900,50\n{e0},900,1800,70\n{e1},900,1800,9\nnot-an-edge,0,9,1\n")
+    t = read_times(path, net, free)
+    assert list(t.starts) == [0.0, 900.0]
+    assert t.at(100)[0] == 50 and t.at(1000)[0] == 70 and t.at(1e9)[0] == 70 and t.at(-5)[0] == 50
+    assert t.at(100)[1] == 9  # a bin without a time takes its neighbour's
+    assert t.at(100)[2] == free[2]  # an edge the file lacks is free flow
+    assert t.unknown_edges == 1 and t.coverage == pytest.approx(2 / net.n_edges)
+
+
+@pytest.mark.parametrize("text, words", [
+    ("edge,time\nx,1\n", "columns time_s missing"),
+    ("edge,from_s,to_s,time_s\n{e},0,10,0\n", "not > 0"),
+    ("edge,from_s,to_s,time_s\n{e},10,5,3\n", "is not after"),
+    ("edge,from_s,to_s,time_s\nnope,0,10,3\n", "none of its 1 edges"),
+    ("edge,from_s,to_s,time_s\n{e},a,10,3\n", "not a number"),
+    ("edge,from_s,to_s,time_s\n", "no rows"),
+])
+def test_bad_times_files_get_one_line(tmp_path: Path, text: str, words: str) -> None:
+    path = tmp_path / "bad.csv"
+    path.write_text(text.format(e=NYC.network.edge_ids[0]))
+    with pytest.raises(InputError, match=words) as err:
+        read_times(path, NYC.network, NYC.network.edge_length / 10)
+    assert "\n" not in str(err.value) and "bad.csv" in str(err.value)
+
+
+def test_sumo_edge_data_is_read(tmp_path: Path) -> None:
+    e0 = NYC.network.edge_ids[0]
+    path = tmp_path / "edgedata.xml"
+    path.write_text(f'<meandata><interval begin="0.00" end="600.00" id="x"><edge id="{e0}" traveltime="42.5"/>'
+                    '<edge id=":J1_0" traveltime="1"/></interval></meandata>')
+    t = read_times(path, NYC.network, NYC.network.edge_length / 10)
+    assert t.at(0)[0] == 42.5 and t.unknown_edges == 0
+
+
+# ------------------------------------------------------------------------------------------ the planning network
+def test_free_is_the_road_network_itself() -> None:
+    m = TravelModel(TravelTimeSpec(), NYC.network, [10.0])
+    assert m.network_at(500.0) is NYC.network
+    p = Point(-1, 3, 1.0)
+    assert m.to_planning(p) is p
+
+
+def test_routes_on_the_model_are_fastest_paths_in_road_meters(tmp_path: Path) -> None:
+    net = NYC.network
+    path, times = slow_file(tmp_path, net, 10.0)
+    m = TravelModel(parse_travel_times(f"file:{path}"), net, [10.0])
+    pnet = m.network_at(0.0)
+    np.testing.assert_allclose(pnet.edge_length, times * 10.0)
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        x, y = random_point(net, rng), random_point(net, rng)
+        segs = m.route(0.0, x, y)
+        planned = m.distance(0.0, x, y) / 10.0  # seconds on the model
+        driven = sum((b - a) / float(net.edge_length[e]) * times[e] for e, a, b in segs)
+        assert driven == pytest.approx(planned, rel=1e-9, abs=1e-9)
+        if segs:
+            assert segs[0][1] == (x.offset if x.edge >= 0 else 0.0)
+            assert segs[-1][2] == (y.offset if y.edge >= 0 else float(net.edge_length[segs[-1][0]]))
+            for (e, _, b), (f, a, _) in zip(segs, segs[1:], strict=False):
+                assert b == float(net.edge_length[e]) and a == 0.0 and int(net.edge_to[e]) == int(net.edge_from[f])
+
+
+# ------------------------------------------------------------------------------------------ engines
+def _run(method: str, **opts: object) -> dict:
+    r = run(NYC, method, seed=3, objective=Objective(), opts=RunOptions(**{**OPTS, **opts}))  # type: ignore[arg-type]
+    return {**r.travel, "notes": r.notes, "summary": summarize(r), "result": r}
+
+
+def test_planning_on_the_times_that_move_the_vehicles_predicts_them(tmp_path: Path) -> None:
+    """Moved by a file and planning on it, the built-in engine's stops happen when predicted; on free, late."""
+    path, _ = slow_file(tmp_path, NYC.network, NYC.speed_mps)
+    knows = _run("gh", travel_times=f"file:{path}", engine_options=(("move_times", str(path)),))
+    blind = _run("gh", engine_options=(("move_times", str(path)),))
+    assert knows["pickup_predicted"] > 20 and knows["pickup_abs_error_mean_s"] < 1e-3
+    assert knows["dropoff_abs_error_mean_s"] < 1e-3
+    assert blind["pickup_error_mean_s"] > 20 and blind["dropoff_error_mean_s"] > 20
+
+
+def test_free_flow_predictions_are_exact_in_the_builtin_engine() -> None:
+    r = _run("rtv")
+    assert r["pickup_predicted"] > 20 and r["pickup_abs_error_mean_s"] < 1e-3 and r["model"] == "free" and r["refreshes"] == 0
+
+
+def test_online_learns_how_slow_the_network_is(tmp_path: Path) -> None:
+    path, _ = slow_file(tmp_path, NYC.network, NYC.speed_mps, lo=2.0, hi=2.0)
+    online = _run("gh", travel_times="online:refresh_s=120", engine_options=(("move_times", str(path)),))
+    blind = _run("gh", engine_options=(("move_times", str(path)),))
+    assert online["level"] == pytest.approx(2.0, rel=1e-6)
+    assert online["refreshes"] >= 15 and online["traversals"] > 500
+    assert online["pickup_abs_error_mean_s"] < blind["pickup_abs_error_mean_s"] / 2
+
+
+def test_calibrate_measures_the_times_that_moved_the_vehicles(tmp_path: Path) -> None:
+    path, times = slow_file(tmp_path, NYC.network, NYC.speed_mps)
+    opts = RunOptions(end_time_s=3600.0, engine_options=(("move_times", str(path)),))
+    cal = calibrate(NYC, "gh", seeds=[1, 2], omega=0.5, opts=opts, bin_s=900.0)
+    seen = cal.table[cal.table["n"] > 0]
+    index = {e: k for k, e in enumerate(NYC.network.edge_ids)}
+    expected = times[[index[e] for e in seen["edge"]]]
+    np.testing.assert_allclose(seen["time_s"], expected, rtol=1e-6, atol=1e-6)
+    assert cal.facts["coverage"] > 0.1 and len(cal.table) == 4 * NYC.network.n_edges
+    out = tmp_path / "cal.csv"
+    out.write_text(times_csv(cal.table))
+    back = read_times(out, NYC.network, NYC.network.edge_length / NYC.speed_mps)
+    assert back.coverage == 1.0 and len(back.starts) == 4
+
+
+def test_calibrated_times_fill_unobserved_edges_at_the_network_level() -> None:
+    net = NYC.network
+    free = net.edge_length / 10.0
+    e0, e1 = net.edge_ids[0], net.edge_ids[1]
+    trav = pd.DataFrame({"vehicle": [0, 0, 1], "edge": [e0, e1, e0],
+                         "enter_s": [0.0, 10.0, 20.0], "leave_s": [2 * free[0], 10 + 4 * free[1], 20 + 4 * free[0]]})
+    table, facts = calibrated_times(trav, net, 10.0, 900.0)
+    level = (6 * free[0] + 4 * free[1]) / (2 * free[0] + free[1])
+    row = table.set_index("edge")
+    assert row.loc[e0, "time_s"] == pytest.approx(3 * free[0]) and row.loc[e0, "n"] == 2
+    assert row.loc[net.edge_ids[5], "time_s"] == pytest.approx(level * free[5]) and row.loc[net.edge_ids[5], "n"] == 0
+    assert facts["edges_observed"] == 2 and facts["traversals"] == 3
+
+
+def test_the_model_is_part_of_a_runs_key(tmp_path: Path) -> None:
+    base = RunSpec("nyc-10x10", parse_variant("gh"), 1, 0.5, RunOptions())
+    assert replace(base, options=RunOptions(travel_times="free")).key == base.key
+    online = replace(base, options=RunOptions(travel_times="online"))
+    assert online.key != base.key and "travel-times online" in online.setting
+    path = tmp_path / "t.csv"
+    path.write_text(f"edge,time_s\n{NYC.network.edge_ids[0]},3\n")
+    a = replace(base, options=RunOptions(travel_times=f"file:{path}")).key
+    path.write_text(f"edge,time_s\n{NYC.network.edge_ids[0]},4\n")
+    assert replace(base, options=RunOptions(travel_times=f"file:{path}")).key != a
+
+
+def test_the_builtin_engine_refuses_other_settings() -> None:
+    with pytest.raises(InputError, match="only setting is move_times"):
+        run(NYC, "gh", seed=1, objective=Objective(), opts=RunOptions(engine_options=(("step_s", "1"),)))
+
+
+@pytest.mark.sumo
+def test_sumo_reports_traversals_and_learns_online() -> None:
+    pytest.importorskip("libsumo")
+    r = run(NYC, "gh", seed=3, objective=Objective(),
+            opts=RunOptions(engine="sumo", end_time_s=1800.0, travel_times="online:refresh_s=120"))
+    t = r.traversals
+    assert t is not None and len(t) > 100 and (t["leave_s"] > t["enter_s"]).all()
+    assert set(t["edge"]) <= set(NYC.network.edge_ids)
+    assert r.travel["level"] > 1.2  # SUMO's taxis are slower than free flow
+    assert r.travel["route_checks"] > 0 and r.travel["pickup_predicted"] > 10
+    assert any("dispatched routes differ" in n for n in r.notes)
+
+
+def test_the_calibration_the_docs_describe_is_the_committed_file() -> None:
+    """docs/traveltimes.md's line of `rsopt calibrate` agrees with the file it wrote (traversals, edges, rows)."""
+    root = Path(__file__).resolve().parents[1]
+    text = " ".join((root / "docs" / "traveltimes.md").read_text().split())
+    table = pd.read_csv(root / "docs" / "records" / "times" / "nyc-10x10-sumo.csv")
+    seen = table[table["n"] > 0]
+    line = (f"nyc-10x10: {int(table['n'].sum())} traversals of {seen['edge'].nunique()} of "
+            f"{NYC.network.n_edges} edges (coverage {seen['edge'].nunique() / NYC.network.n_edges:.0%})")
+    assert line in text
+    assert f"{len(seen)} observed rows of {len(table)} in {table['from_s'].nunique()} bins of 900 s" in text
