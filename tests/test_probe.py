@@ -110,8 +110,9 @@ PROBE: list[tuple[str, list[str], str]] = [
     ("compare-unknown-baseline", [*COMPARE, "--baseline", "gh-paper"], "--baseline 'gh-paper' is not a variant"),
     ("toml-unknown-baseline", [*TOML, "{toml_baseline}"], "base.toml: baseline 'gh-paper' is not a variant"),
     # probe 15: engine options the engine does not have
-    ("builtin-engine-option", [*GRID, "--engine-option", "step_s=abc"], "the builtin engine's only setting is move_times"),
-    ("compare-builtin-engine-option", [*COMPARE, "--engine-option", "step_s=1"], "the builtin engine's only setting is move_times"),
+    ("builtin-engine-option", [*GRID, "--engine-option", "step_s=abc"], "builtin engine's only setting is move_times"),
+    ("compare-builtin-engine-option", [*COMPARE, "--engine-option", "step_s=1"],
+     "builtin engine's only setting is move_times"),
 ]
 
 

@@ -11,12 +11,14 @@ from rsopt.experiment.reproduce import (
     PAPER,
     SWEEPS,
     VERSUS,
+    PaperPreface,
     _setting_key,
     claims,
     paper_report,
     plan,
     settings,
 )
+from rsopt.experiment.sweep import preface_from_json
 
 
 @pytest.mark.parametrize("row", PAPER, ids=lambda r: f"{r.table}-{r.method}-{r.omega}")
@@ -89,3 +91,16 @@ def test_paper_report_has_both_columns() -> None:
     row = "| T2 | Ann Arbor, Poisson 3/min, 7 vehicles, 30 measured | GH | 0.5 | 9.6 | 9.7 | – | 0.205 | `gh` |"
     assert row in text
     assert "## The paper's claims, checked" in text
+
+
+def test_the_grid_in_sumo_is_the_same_grid_in_another_engine() -> None:
+    """`--engine sumo` runs the same runs (methods, seeds, settings) with SUMO moving the vehicles, and its
+    preface names the engine in sweep.json, so that `rsopt report` decides the claims on the SUMO settings."""
+    builtin, sumo = plan(True).specs(), plan(True, engine="sumo", travel_times="online").specs()
+    assert [(s.instance, s.variant.label, s.seed, s.omega) for s in builtin] == [
+        (s.instance, s.variant.label, s.seed, s.omega) for s in sumo]
+    assert {s.options.engine for s in sumo} == {"sumo"} and {s.options.travel_times for s in sumo} == {"online"}
+    assert all("engine sumo" in s.setting and "travel-times online" in s.setting for s in sumo)
+    preface = PaperPreface(True, engine="sumo", travel_times="online")
+    assert preface_from_json(preface.to_json()) == preface
+    assert PaperPreface(True).to_json() == {"kind": "reproduce", "quick": True, "metric": "weighted_sum"}

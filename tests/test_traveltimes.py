@@ -153,7 +153,8 @@ def test_planning_on_the_times_that_move_the_vehicles_predicts_them(tmp_path: Pa
 
 def test_free_flow_predictions_are_exact_in_the_builtin_engine() -> None:
     r = _run("rtv")
-    assert r["pickup_predicted"] > 20 and r["pickup_abs_error_mean_s"] < 1e-3 and r["model"] == "free" and r["refreshes"] == 0
+    assert r["pickup_predicted"] > 20 and r["pickup_abs_error_mean_s"] < 1e-3
+    assert r["model"] == "free" and r["refreshes"] == 0
 
 
 def test_online_learns_how_slow_the_network_is(tmp_path: Path) -> None:
