@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pandas as pd
 import pytest
 
@@ -104,3 +106,13 @@ def test_the_grid_in_sumo_is_the_same_grid_in_another_engine() -> None:
     preface = PaperPreface(True, engine="sumo", travel_times="online")
     assert preface_from_json(preface.to_json()) == preface
     assert PaperPreface(True).to_json() == {"kind": "reproduce", "quick": True, "metric": "weighted_sum"}
+
+
+def test_the_sumo_quick_grid_time_the_docs_give_is_the_benchmark_row() -> None:
+    """docs/results-sumo.md's time of `rsopt reproduce --engine sumo --quick` is the committed measurement."""
+    root = Path(__file__).resolve().parents[1]
+    row = dict(line.split(" ", 1) for line in (root / "benchmarks" / "results" / "reproduce_sumo_quick.txt")
+               .read_text().splitlines())
+    elapsed = float(row["elapsed_wall_s"])
+    assert elapsed <= float(row["target_s"])
+    assert f"ran in {elapsed:.0f} s on the machine's 2 cores" in (root / "docs" / "results-sumo.md").read_text()

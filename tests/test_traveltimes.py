@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import pandas as pd
 import pytest
 
 import instances  # noqa: F401  (registers the shipped instances)
+from rsopt.cli import main
 from rsopt.core.errors import InputError
 from rsopt.core.instances import get_instance
 from rsopt.core.methods import parse_variant
@@ -235,3 +237,33 @@ def test_the_calibration_the_docs_describe_is_the_committed_file() -> None:
             f"{NYC.network.n_edges} edges (coverage {seen['edge'].nunique() / NYC.network.n_edges:.0%})")
     assert line in text
     assert f"{len(seen)} observed rows of {len(table)} in {table['from_s'].nunique()} bins of 900 s" in text
+
+
+def test_the_route_counts_the_docs_give_are_the_records() -> None:
+    """docs/traveltimes.md's dispatched routes that differ from the planned ones, recounted from the records."""
+    root = Path(__file__).resolve().parents[1]
+    text = " ".join((root / "docs" / "traveltimes.md").read_text().split())
+    for folder, model in (("tt-sumo-free", "`free`"), ("tt-sumo-online", "`online`"),
+                          ("tt-sumo-file", "the calibrated file")):
+        checks = differs = 0
+        for path in sorted((root / "docs" / "records" / folder / "runs").glob("*.json")):
+            travel = (json.loads(path.read_text())["summary"] or {}).get("travel") or {}
+            checks += travel.get("route_checks", 0)
+            differs += travel.get("route_differs", 0)
+        assert checks > 0
+        assert f"{differs} of {checks} dispatched routes ({differs / checks:.0%}) differed under {model}" in text \
+            or f"{differs} of {checks} ({differs / checks:.0%}) under {model}" in text
+
+
+@pytest.mark.parametrize("flags", [["--travel-times", "file:{bad}"], ["--engine-option", "move_times={bad}"],
+                                   ["--travel-times", "file:{missing}"]])
+def test_compare_refuses_a_bad_times_file_before_it_runs(tmp_path: Path, flags: list[str],
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    bad, missing = tmp_path / "bad.csv", tmp_path / "missing.csv"
+    bad.write_text("edge,time\nx,1\n")
+    out = tmp_path / "out"
+    args = [f.format(bad=bad, missing=missing) for f in flags]
+    assert main(["compare", "--instance", "nyc-10x10", "--methods", "gh", "--seeds", "1", "--out", str(out),
+                 *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rsopt: error: travel times file '") and not out.exists()

@@ -83,6 +83,13 @@ def times_files(options: RunOptions) -> list[str]:
     return out
 
 
+def _times_digest(path: str) -> str:
+    try:
+        return file_digests(path, None)[0]
+    except InputError as exc:
+        raise InputError(f"travel times file {exc}", param="travel_times") from None
+
+
 def file_digests(network: str, trips: str | None) -> tuple[str, ...]:
     """The sha256 of ``network`` and, when given, of ``trips`` (hex), read in blocks."""
     out = []
@@ -200,7 +207,7 @@ class RunSpec:
             out["files_sha256"] = list(self.files.digest)  # stop rule they are built with are in the options
         times = times_files(self.options)
         if times:  # travel-time files by their content too
-            out["times_sha256"] = [file_digests(path, None)[0] for path in times]
+            out["times_sha256"] = [_times_digest(path) for path in times]
         return out
 
     @property

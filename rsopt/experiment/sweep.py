@@ -31,12 +31,13 @@ import pandas as pd
 from rsopt.core.errors import InputError
 from rsopt.core.methods import Variant
 from rsopt.core.records import EndKind
+from rsopt.core.traveltimes import read_times
 from rsopt.engines.base import RunOptions, load_engine, stop_rule
 from rsopt.experiment.executors import connect_dask, execute, run_dask, run_pool
 from rsopt.experiment.files import FolderLock, atomic_write, folder_kind
 from rsopt.experiment.progress import SweepProgress
 from rsopt.experiment.report import method_table, report_markdown, report_stats, write_figures
-from rsopt.experiment.spec import Experiment, RunSpec
+from rsopt.experiment.spec import Experiment, RunSpec, times_files
 from rsopt.experiment.stats import DEFAULT_METRIC, Comparison, metric_name
 from rsopt.experiment.store import RUN_COLUMNS, SweepStore, finished_records
 
@@ -164,7 +165,10 @@ def check_experiment(experiment: Experiment, specs: Sequence[RunSpec]) -> None:
     for opts in dict.fromkeys(s.options for s in specs):
         load_engine(opts.engine).check(opts)
     for s in {(s.ref, s.options): s for s in specs}.values():
-        stop_rule(s.load_instance(), s.options)
+        inst = s.load_instance()
+        stop_rule(inst, s.options)
+        for path in times_files(s.options):  # a times file the instance's network cannot read
+            read_times(path, inst.network, inst.network.edge_length / 10.0)
     negative = sorted({s.seed for s in specs if s.seed < 0})
     if negative:
         raise InputError(f"seeds: seed {negative[0]} is not an integer >= 0", param="seeds")
