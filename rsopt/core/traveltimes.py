@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import time as _time
 import xml.etree.ElementTree as ET
+from array import array
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -338,7 +339,9 @@ class TravelModel:
         self.refreshes = 0
         self.refresh_wall_s = 0.0
         self.rho = 1.0
-        self.traversals: list[tuple[int, int, float, float]] = []  # (vehicle, edge, enter, leave)
+        # Every traversal, in compact columns (24 bytes each: a 1,000-vehicle hour is about 9 MB).
+        self._vehicle, self._edge = array("i"), array("i")
+        self._enter, self._leave = array("d"), array("d")
 
     @classmethod
     def for_run(cls, text: str, network: RoadNetwork, speeds: Iterable[float],
@@ -359,7 +362,10 @@ class TravelModel:
         """A vehicle drove the whole of ``edge`` from ``t_in`` to ``t_out`` without stopping."""
         if not t_out > t_in:
             return
-        self.traversals.append((vehicle, edge, t_in, t_out))
+        self._vehicle.append(vehicle)
+        self._edge.append(edge)
+        self._enter.append(t_in)
+        self._leave.append(t_out)
         if self.online is not None:
             self.online.add(edge, t_in, t_out, float(self.prior_at(t_in)[edge]))
 
@@ -448,7 +454,7 @@ class TravelModel:
     # ------------------------------------------------------------------ what the run learned
     def figures(self) -> dict[str, float | int | str]:
         """The model's facts for the run summary."""
-        out: dict[str, float | int | str] = {"model": str(self.spec), "traversals": len(self.traversals),
+        out: dict[str, float | int | str] = {"model": str(self.spec), "traversals": len(self._edge),
                                              "refreshes": self.refreshes, "refresh_wall_s": self.refresh_wall_s}
         if self.table is not None:
             out["file_coverage"] = self.table.coverage
@@ -465,15 +471,17 @@ class TravelModel:
                        + (f"; {self.table.unknown_edges} rows name edges not in the network"
                           if self.table.unknown_edges else ""))
         if self.online is not None:
-            out.append(f"travel times online: {len(self.traversals)} traversals observed; network level at the "
+            out.append(f"travel times online: {len(self._edge)} traversals observed; network level at the "
                        f"last refresh {self.rho:.2f} times the prior")
         return out
 
     def traversal_table(self) -> pd.DataFrame:
         """Every traversal the engine reported: vehicle, edge id, enter and leave times (s)."""
-        df = pd.DataFrame(self.traversals, columns=["vehicle", "edge", "enter_s", "leave_s"])
-        df["edge"] = [self.net.edge_ids[e] for e in df["edge"]]
-        return df
+        ids = np.array(self.net.edge_ids, dtype=object)
+        return pd.DataFrame({"vehicle": np.asarray(self._vehicle, dtype=np.int32),
+                             "edge": ids[np.asarray(self._edge, dtype=np.int64)],
+                             "enter_s": np.asarray(self._enter, dtype=np.float64),
+                             "leave_s": np.asarray(self._leave, dtype=np.float64)})
 
 
 __all__ = ["KINDS", "TIME_COLUMNS", "EdgeTimes", "OnlineEstimate", "TravelModel", "TravelTimeSpec",
