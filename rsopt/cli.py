@@ -21,7 +21,7 @@ import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, contextmanager
-from dataclasses import replace
+from dataclasses import fields, replace
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -280,6 +280,20 @@ def _settings_line(instance: Any, opts: Any, stop: Any, args: argparse.Namespace
             f"warm-up {stop.warmup:g} s, {rule}, seed {args.seed}, omega {args.omega:g}, engine {opts.engine}")
 
 
+def _run_flags_given(args: argparse.Namespace) -> list[str]:
+    """The run-option flags of the command line that differ from their defaults (``--measure``, ``--vehicles``...)."""
+    given, default = _run_options(args), RunOptions()
+    out = [_flag(f.name) for f in fields(RunOptions) if f.name not in ("engine", "engine_options", "check")
+           and getattr(given, f.name) != getattr(default, f.name)]
+    if given.engine != default.engine:
+        out.append("--engine")
+    if given.engine_options:
+        out.append("--engine-option")
+    if given.check:
+        out.append("--check")
+    return out
+
+
 def _experiment_from_args(args: argparse.Namespace) -> Experiment:
     from rsopt.core.methods import parse_variants
     from rsopt.experiment.spec import parse_floats, parse_seeds, user_instance
@@ -290,6 +304,10 @@ def _experiment_from_args(args: argparse.Namespace) -> Experiment:
     if args.config:
         if given:
             raise InputError(f"--config gives the experiment: drop {', '.join(given)} (or drop --config)")
+        flags = _run_flags_given(args)
+        if flags:  # they would be ignored: the file's [options] are the sweep's
+            raise InputError(f"--config gives the run options too: drop {', '.join(flags)} and set them in the "
+                             "file's [options] (or drop --config)")
         try:
             exp = load_experiment(args.config)
         except InputError as exc:  # the library names the file; the command line says which option gave it

@@ -60,6 +60,7 @@ def test_specs_parse_and_print_back(text: str, spec: TravelTimeSpec) -> None:
 @pytest.mark.parametrize("text, words", [
     ("slow", "one of free"), ("file:", "needs a path"), ("online:speed=3", "no setting 'speed'"),
     ("online:refresh_s=-1", "not > 0"), ("online:refresh_s", "not name=value"), ("free:x", "takes no settings"),
+    ("online:prior=", "prior= needs a path"),
 ])
 def test_bad_specs_get_one_line(text: str, words: str) -> None:
     with pytest.raises(InputError, match=words) as err:
@@ -267,3 +268,22 @@ def test_compare_refuses_a_bad_times_file_before_it_runs(tmp_path: Path, flags: 
                  *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("rsopt: error: travel times file '") and not out.exists()
+
+
+def test_the_models_text_is_canonical_in_the_options() -> None:
+    """`" free"` is `free` (the same key and setting), and an online model's settings print one way."""
+    assert RunOptions(travel_times=" free").travel_times == "free"
+    assert RunOptions(travel_times="online:window_s=1800+refresh_s=60").travel_times == "online:refresh_s=60"
+    base = RunSpec("nyc-10x10", parse_variant("gh"), 1, 0.5, RunOptions())
+    assert replace(base, options=RunOptions(travel_times=" free")).key == base.key
+
+
+def test_compare_refuses_run_flags_beside_a_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """With --config the file's [options] are the sweep's: a run flag beside it would be ignored, so it is refused."""
+    config = Path(__file__).resolve().parents[1] / "benchmarks" / "ablation" / "factorial.toml"
+    out = tmp_path / "out"
+    assert main(["compare", "--config", str(config), "--measure", "first-k", "--travel-times", "online",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["rsopt: error: --config gives the run options too: drop --measure, --travel-times and set them "
+                   "in the file's [options] (or drop --config)"] and not out.exists()

@@ -107,6 +107,8 @@ def parse_travel_times(text: str) -> TravelTimeSpec:
         if not eq:
             raise InputError(f"travel_times {raw!r}: {part!r} is not name=value", param="travel_times")
         if name == "prior":
+            if not value:
+                raise InputError(f"travel_times {raw!r}: prior= needs a path", param="travel_times")
             prior = value
             continue
         if name not in ("refresh_s", "prior_weight", "window_s"):

@@ -111,7 +111,8 @@ class RunOptions:
                              param="speed_factor_sigma")
         if not isinstance(self.travel_times, str):
             raise InputError(f"travel_times {self.travel_times!r} is not a text", param="travel_times")
-        parse_travel_times(self.travel_times)
+        # Its canonical text: the one the key, the setting and the free-flow checks see (" free" is "free").
+        object.__setattr__(self, "travel_times", str(parse_travel_times(self.travel_times)))
         self._check_measure()
 
     def _check_measure(self) -> None:

@@ -411,6 +411,7 @@ class Simulator:
             return
         i = stop.passenger
         target = self.requests.origin[i] if stop.kind is StopKind.PICK else self.requests.destination[i]
+        self._report_all(t)
         segs = self.travel.route(t, pos, target)
         t_end, d_end, speed = [], [], []
         tt, dd = t, 0.0
@@ -468,11 +469,15 @@ class Simulator:
         r.reported = k
 
     # -------------------------------------------------------------------------------- decisions
-    def _view(self, t: float) -> StateView:
-        if self.travel.online is not None:  # it learns from what was driven up to now
+    def _report_all(self, t: float) -> None:
+        """An online model learns from what every vehicle drove up to ``t`` before it plans or routes."""
+        if self.travel.online is not None:
             for v in self.veh:
                 if v.active:
                     self._report(v, t)
+
+    def _view(self, t: float) -> StateView:
+        self._report_all(t)
         vehicles: dict[int, VehicleView] = {}
         for v in self.veh:
             if v.active:
