@@ -31,19 +31,21 @@ import time as _time
 import xml.etree.ElementTree as ET
 from array import array
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
 import pandas as pd
 
-from rsopt.core.errors import InputError
+from rsopt.core.errors import InputError, file_trouble
 from rsopt.core.model import PassengerView, StateView
 from rsopt.core.network import Point, RoadNetwork
 
 #: The model names of ``--travel-times``.
 KINDS = ("free", "file", "online")
+#: The settings of ``online`` besides its prior (:class:`TravelTimeSpec` fields of the same names).
+ONLINE_SETTINGS = ("refresh_s", "prior_weight", "window_s")
 #: Columns of a travel-time CSV.
 TIME_COLUMNS = ("edge", "from_s", "to_s", "time_s")
 _SNAP = 1e-9
@@ -69,9 +71,8 @@ class TravelTimeSpec:
             return "free"
         if self.kind == "file":
             return f"file:{self.path}"
-        opts = [f"{k}={v:g}" for k, v, d in (("refresh_s", self.refresh_s, 300.0),
-                                             ("prior_weight", self.prior_weight, 2.0),
-                                             ("window_s", self.window_s, 1800.0)) if v != d]
+        defaults = {f.name: f.default for f in fields(TravelTimeSpec)}
+        opts = [f"{k}={getattr(self, k):g}" for k in ONLINE_SETTINGS if getattr(self, k) != defaults[k]]
         if self.path is not None:
             opts.append(f"prior={self.path}")
         return "online" + (":" + "+".join(opts) if opts else "")
@@ -111,9 +112,9 @@ def parse_travel_times(text: str) -> TravelTimeSpec:
                 raise InputError(f"travel_times {raw!r}: prior= needs a path", param="travel_times")
             prior = value
             continue
-        if name not in ("refresh_s", "prior_weight", "window_s"):
-            raise InputError(f"travel_times {raw!r}: online has no setting {name!r} (refresh_s, prior_weight, "
-                             "window_s, prior)", param="travel_times")
+        if name not in ONLINE_SETTINGS:
+            raise InputError(f"travel_times {raw!r}: online has no setting {name!r} ({', '.join(ONLINE_SETTINGS)}, "
+                             "prior)", param="travel_times")
         try:
             number = float(value)
         except ValueError:
@@ -158,8 +159,12 @@ def read_times(path: str | Path, network: RoadNetwork, free: np.ndarray) -> Edge
     not > 0, an interval that ends before it starts, or no edge of the network in it.
     """
     name = str(path)
+    trouble = file_trouble(Path(path))
+    if trouble:
+        raise InputError(f"travel times file {name!r}: {trouble}", param="travel_times")
     try:
-        head = Path(path).read_bytes()[:512].lstrip()
+        with open(path, "rb") as f:  # the head tells XML from CSV; the parser reads the file itself
+            head = f.read(512).lstrip()
     except OSError as exc:
         raise InputError(f"travel times file {name!r}: cannot read it ({exc.strerror})",
                          param="travel_times") from None
