@@ -1,0 +1,95 @@
+"""Tune the ``online`` travel-time model's settings on tuning seeds, under SUMO (issue 21).
+
+The done-when of issue 21 asks ``online`` to halve the mean absolute pickup prediction error of ``free``
+for ``gh`` and ``rhc`` under SUMO on nyc-10x10, on the confirmation seeds 101-105. The settings
+(``refresh_s``, ``prior_weight``, ``window_s``) are chosen here, on seeds 1-5 only, one at a time around
+the defaults, by a rule fixed before the runs:
+
+    the setting with the lowest larger-of-the-two ratio online / free (gh, rhc) of the mean over seeds of
+    ``pickup_abs_error_mean_s``; settings within 0.005 of the lowest count as tied, and among tied ones
+    the one with the fewest changes from the defaults wins.
+
+Usage::
+
+    python benchmarks/tune_online.py --out DIR            # runs what is missing (--resume), then prints
+    python benchmarks/tune_online.py --out DIR --report   # only prints, from the records in DIR
+
+Each setting is one ``rsopt compare`` into ``DIR/NAME`` (records, ``runs.csv``, report), so every number
+of the table comes from records and a rerun reuses them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+from rsopt.experiment.report import md_table
+
+#: name -> the ``--travel-times`` value; ``free`` is the reference, ``online`` the defaults.
+SETTINGS = {
+    "free": "free",
+    "online": "online",
+    "refresh-60": "online:refresh_s=60",
+    "refresh-120": "online:refresh_s=120",
+    "k-0.5": "online:prior_weight=0.5",
+    "k-5": "online:prior_weight=5",
+    "window-900": "online:window_s=900",
+    "window-3600": "online:window_s=3600",
+}
+METHODS = ("gh", "rhc")
+COLUMN = "pickup_abs_error_mean_s"
+TIE = 0.005
+
+
+def run(out: Path, seeds: str, workers: int) -> None:
+    for name, model in SETTINGS.items():
+        cmd = [str(Path(sys.executable).with_name("rsopt")), "compare", "--instance", "nyc-10x10", "--engine", "sumo",
+               "--methods", ",".join(METHODS), "--seeds", seeds, "--travel-times", model,
+               "--workers", str(workers), "--resume", "--quiet", "--out", str(out / name)]
+        print("$ rsopt", " ".join(cmd[1:]), flush=True)
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+
+
+def table(out: Path) -> pd.DataFrame:
+    means = {}
+    for name in SETTINGS:
+        runs = pd.read_csv(out / name / "runs.csv")
+        runs = runs[runs["status"] == "ok"]
+        means[name] = runs.groupby("method")[COLUMN].mean()
+    t = pd.DataFrame(means).T.loc[:, list(METHODS)]
+    for m in METHODS:
+        t[f"{m} / free"] = t[m] / t.loc["free", m]
+    t["larger ratio"] = t[[f"{m} / free" for m in METHODS]].max(axis=1)
+    t["changes"] = [0 if n in ("free", "online") else 1 for n in t.index]
+    return t
+
+
+def choose(t: pd.DataFrame) -> str:
+    cand = t.drop(index="free")
+    best = cand["larger ratio"].min()
+    tied = cand[cand["larger ratio"] <= best + TIE]
+    return str(tied.sort_values(["changes", "larger ratio"]).index[0])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--seeds", default="1-5", help="tuning seeds only (default 1-5)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--report", action="store_true", help="print from the records, run nothing")
+    args = ap.parse_args()
+    if not args.report:
+        run(args.out, args.seeds, args.workers)
+    t = table(args.out)
+    print(f"mean over seeds of {COLUMN} (s), SUMO, nyc-10x10, seeds {args.seeds}\n")
+    cols = [c for c in t.columns if c != "changes"]
+    print(md_table(["setting", *cols], [[n, *(f"{t.loc[n, c]:.3f}" for c in cols)] for n in t.index]))
+    print(f"\nchosen by the rule: {choose(t)} ({SETTINGS[choose(t)]})")
+
+
+if __name__ == "__main__":
+    main()
