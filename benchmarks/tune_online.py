@@ -3,7 +3,7 @@
 The done-when of issue 21 asks ``online`` to halve the mean absolute pickup prediction error of ``free``
 for ``gh`` and ``rhc`` under SUMO on nyc-10x10, on the confirmation seeds 101-105. The settings
 (``refresh_s``, ``prior_weight``, ``window_s``) are chosen here, on seeds 1-5 only, one at a time around
-the defaults, by a rule fixed before the runs:
+the defaults it started from (``BASE``), by a rule fixed before the runs:
 
     the setting with the lowest larger-of-the-two ratio online / free (gh, rhc) of the mean over seeds of
     ``pickup_abs_error_mean_s``; settings within 0.005 of the lowest count as tied, and among tied ones
@@ -29,16 +29,25 @@ import pandas as pd
 
 from rsopt.experiment.report import md_table
 
-#: name -> the ``--travel-times`` value; ``free`` is the reference, ``online`` the defaults.
+#: name -> the ``--travel-times`` value; ``free`` is the reference, ``online`` the defaults the tuning
+#: started from (refresh_s 300, prior_weight 2, window_s 1800), each written out so that the table
+#: means the same whatever today's defaults are (window_s is 3600 since this tuning).
+BASE = {"refresh_s": 300, "prior_weight": 2, "window_s": 1800}
+
+
+def _online(**change: float) -> str:
+    return "online:" + "+".join(f"{k}={change.get(k, v):g}" for k, v in BASE.items())
+
+
 SETTINGS = {
     "free": "free",
-    "online": "online",
-    "refresh-60": "online:refresh_s=60",
-    "refresh-120": "online:refresh_s=120",
-    "k-0.5": "online:prior_weight=0.5",
-    "k-5": "online:prior_weight=5",
-    "window-900": "online:window_s=900",
-    "window-3600": "online:window_s=3600",
+    "online": _online(),
+    "refresh-60": _online(refresh_s=60),
+    "refresh-120": _online(refresh_s=120),
+    "k-0.5": _online(prior_weight=0.5),
+    "k-5": _online(prior_weight=5),
+    "window-900": _online(window_s=900),
+    "window-3600": _online(window_s=3600),
 }
 METHODS = ("gh", "rhc")
 COLUMN = "pickup_abs_error_mean_s"
@@ -64,7 +73,7 @@ def table(out: Path) -> pd.DataFrame:
     for m in METHODS:
         t[f"{m} / free"] = t[m] / t.loc["free", m]
     t["larger ratio"] = t[[f"{m} / free" for m in METHODS]].max(axis=1)
-    t["changes"] = [0 if n in ("free", "online") else 1 for n in t.index]
+    t["changes"] = [0 if n in ("free", "online") else 1 for n in t.index]  # changes from BASE
     return t
 
 

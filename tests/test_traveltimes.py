@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -273,9 +274,19 @@ def test_compare_refuses_a_bad_times_file_before_it_runs(tmp_path: Path, flags: 
 def test_the_models_text_is_canonical_in_the_options() -> None:
     """`" free"` is `free` (the same key and setting), and an online model's settings print one way."""
     assert RunOptions(travel_times=" free").travel_times == "free"
-    assert RunOptions(travel_times="online:window_s=1800+refresh_s=60").travel_times == "online:refresh_s=60"
+    assert RunOptions(travel_times="online:window_s=3600+refresh_s=60").travel_times == "online:refresh_s=60"
     base = RunSpec("nyc-10x10", parse_variant("gh"), 1, 0.5, RunOptions())
     assert replace(base, options=RunOptions(travel_times=" free")).key == base.key
+
+
+def test_an_online_runs_key_holds_every_setting_of_the_model() -> None:
+    """A run's identity holds online's settings as resolved, defaults too, so a record made before a
+    default changed (window_s was 1800 s) is not reused for `online` as it is now."""
+    spec = RunSpec("nyc-10x10", parse_variant("gh"), 1, 0.5, RunOptions(travel_times="online"))
+    assert spec.identity()["online"] == {"refresh_s": 300.0, "prior_weight": 2.0, "window_s": 3600.0}
+    old = replace(spec, options=RunOptions(travel_times="online:window_s=1800"))
+    assert old.identity()["online"]["window_s"] == 1800.0 and old.key != spec.key
+    assert "online" not in replace(spec, options=RunOptions()).identity()  # free: keys as before
 
 
 def test_compare_refuses_run_flags_beside_a_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -287,3 +298,16 @@ def test_compare_refuses_run_flags_beside_a_config(tmp_path: Path, capsys: pytes
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["rsopt: error: --config gives the run options too: drop --measure, --travel-times and set them "
                    "in the file's [options] (or drop --config)"] and not out.exists()
+
+
+def test_onlines_defaults_are_what_the_tuning_rule_picks_from_the_committed_records() -> None:
+    """benchmarks/tune_online.py's rule, on its committed tuning records, picks the setting that is today's default."""
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("tune_online", root / "benchmarks" / "tune_online.py")
+    assert spec is not None and spec.loader is not None
+    tune = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tune)
+    table = tune.table(root / "docs" / "records" / "tune-online")
+    chosen = tune.SETTINGS[tune.choose(table)]
+    assert str(parse_travel_times(chosen)) == "online"  # the chosen settings print as the bare default
+    assert table.loc["free", "rhc"] > table.loc[tune.choose(table), "rhc"]

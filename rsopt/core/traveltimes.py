@@ -63,8 +63,9 @@ class TravelTimeSpec:
     refresh_s: float = 300.0
     #: ``online``: how many traversals the prior of an edge counts as.
     prior_weight: float = 2.0
-    #: ``online``: traversals older than this (simulated seconds) are forgotten.
-    window_s: float = 1800.0
+    #: ``online``: traversals older than this (simulated seconds) are forgotten. 3600 s was chosen on
+    #: tuning seeds by ``benchmarks/tune_online.py`` (docs/traveltimes.md); it was 1800 s before.
+    window_s: float = 3600.0
 
     def __str__(self) -> str:
         if self.kind == "free":
