@@ -294,7 +294,7 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
             else:  # too many curves for one histogram: a box per method
                 fig, axes = plt.subplots(1, 2, figsize=(11, 0.28 * len(groups) + 1.5), sharey=True)
                 for ax, (col, name) in zip(axes, panels, strict=True):
-                    ax.boxplot([g[col].to_numpy(dtype=float) / 60 for _, g in groups], vert=False,
+                    ax.boxplot([g[col].to_numpy(dtype=float) / 60 for _, g in groups], orientation="horizontal",
                                showfliers=False, widths=0.6)
                     ax.set_xlabel(name)
                 axes[0].set_yticks(range(1, len(groups) + 1))
