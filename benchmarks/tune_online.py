@@ -97,7 +97,8 @@ def main() -> None:
     print(f"mean over seeds of {COLUMN} (s), SUMO, nyc-10x10, seeds {args.seeds}\n")
     cols = [c for c in t.columns if c != "changes"]
     print(md_table(["setting", *cols], [[n, *(f"{t.loc[n, c]:.3f}" for c in cols)] for n in t.index]))
-    print(f"\nchosen by the rule: {choose(t)} ({SETTINGS[choose(t)]})")
+    chosen = choose(t)
+    print(f"\nchosen by the rule: {chosen} ({SETTINGS[chosen]})")
 
 
 if __name__ == "__main__":

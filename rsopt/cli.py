@@ -283,15 +283,7 @@ def _settings_line(instance: Any, opts: Any, stop: Any, args: argparse.Namespace
 def _run_flags_given(args: argparse.Namespace) -> list[str]:
     """The run-option flags of the command line that differ from their defaults (``--measure``, ``--vehicles``...)."""
     given, default = _run_options(args), RunOptions()
-    out = [_flag(f.name) for f in fields(RunOptions) if f.name not in ("engine", "engine_options", "check")
-           and getattr(given, f.name) != getattr(default, f.name)]
-    if given.engine != default.engine:
-        out.append("--engine")
-    if given.engine_options:
-        out.append("--engine-option")
-    if given.check:
-        out.append("--check")
-    return out
+    return [_flag(f.name) for f in fields(RunOptions) if getattr(given, f.name) != getattr(default, f.name)]
 
 
 def _experiment_from_args(args: argparse.Namespace) -> Experiment:
@@ -664,7 +656,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _flag(param: str) -> str:
     """The flag of a library parameter: ``rate_per_min`` -> ``--rate``, ``workers`` -> ``--workers``."""
-    return OPTION_FLAGS.get(param) or "--" + param.replace("_", "-")
+    return OPTION_FLAGS.get(param) or _CLI_FLAGS.get(param) or "--" + param.replace("_", "-")
+
+
+#: Parameters whose flag is not their name and that a sweep's settings do not name (``OPTION_FLAGS`` does).
+_CLI_FLAGS = {"engine_options": "--engine-option"}
 
 
 #: A quoted value in a message (a path, a name): the user's own text, never renamed.

@@ -308,6 +308,6 @@ def test_onlines_defaults_are_what_the_tuning_rule_picks_from_the_committed_reco
     tune = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tune)
     table = tune.table(root / "docs" / "records" / "tune-online")
-    chosen = tune.SETTINGS[tune.choose(table)]
-    assert str(parse_travel_times(chosen)) == "online"  # the chosen settings print as the bare default
-    assert table.loc["free", "rhc"] > table.loc[tune.choose(table), "rhc"]
+    chosen = tune.choose(table)
+    assert str(parse_travel_times(tune.SETTINGS[chosen])) == "online"  # the chosen settings print as the bare default
+    assert table.loc["free", "rhc"] > table.loc[chosen, "rhc"]
