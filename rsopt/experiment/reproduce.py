@@ -137,9 +137,27 @@ VERSUS = {"T2": "AA-7", "T5": "NYC-8", "T7": "NYC-28", "T10": "NYC-38-1000"}
 FLEETS = {"T3": ("AA-4", "AA-7"), "T8": ("NYC-28", "NYC-38")}
 
 
+def cohort_settings(st: Mapping[str, Setting]) -> dict[str, Setting]:
+    """The settings of the RHC-versus-GH tables measured on a cohort (rsopt compare's rule), keyed like ``st``.
+
+    Each is its first-k setting with ``measure="cohort"``: the passengers requesting in a window that
+    holds about the setting's K at its rate (:func:`rsopt.engines.base.cohort_window`), the same for
+    every method of a seed, followed until delivered or the default drain limit.
+    """
+    out = {}
+    for name in VERSUS.values():
+        first = st[name]
+        out[name] = replace(first, options=replace(first.options, measure="cohort"),
+                            about=re.sub(r"(\d+) (measured|delivered)( \(quick\))?$",
+                                         r"a cohort of about \1 requests\3", first.about))
+    return out
+
+
 def plan(quick: bool, seeds: tuple[int, ...] | None = None, engine: str = "builtin",
-         travel_times: str = "free") -> Experiment:
-    """The runs of the reproduction: ω sweeps of RHC, RHC against GH, and the fleet comparisons."""
+         travel_times: str = "free", cohort: bool = True) -> Experiment:
+    """The runs of the reproduction: ω sweeps of RHC, RHC against GH, and the fleet comparisons, all under
+    the paper's first-K rule; with ``cohort`` (not in the quick grid) the RHC-versus-GH settings again on
+    a cohort (:func:`cohort_settings`), the figures the report shows beside the paper's rule."""
     seeds = seeds or ((1,) if quick else (1, 2, 3))
     st = settings(quick, engine, travel_times)
     rhc = {m: variant(m) for m in RHC}
@@ -161,6 +179,11 @@ def plan(quick: bool, seeds: tuple[int, ...] | None = None, engine: str = "built
                 wanted[(name, 0.5, m)] = rhc[m]
     specs = [RunSpec(st[name].instance, v, s, w, st[name].options)
              for (name, w, _), v in wanted.items() for s in seeds]
+    if cohort and not quick:
+        co = cohort_settings(st)
+        specs += [RunSpec(co[name].instance, v, s, w, co[name].options)
+                  for (name, w, _), v in wanted.items() if name in co and w == 0.5
+                  for s in seeds]
     variants = tuple(dict.fromkeys(v for v in wanted.values()))
     return Experiment(
         instances=tuple(dict.fromkeys(x.instance for x in st.values())), variants=variants, seeds=seeds,
