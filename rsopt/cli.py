@@ -415,7 +415,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from rsopt.experiment.sweep import console_table
 
     seeds = tuple(parse_seeds(args.seeds)) if args.seeds else None
-    exp = plan(args.quick, seeds, engine=args.engine, travel_times=args.travel_times)
+    exp = plan(args.quick, seeds, engine=args.engine, travel_times=args.travel_times, cohort=not args.no_cohort)
     if not args.out.strip():
         raise InputError("--out is empty: give a folder for the reproduction")
     load_engine(args.engine).check(exp.options)
@@ -605,6 +605,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--travel-times", default="free", metavar="MODEL",
                    help="the travel times the methods plan on (free, file:PATH, online[:...]; docs/traveltimes.md)")
     p.add_argument("--seeds", help="seeds (default 1-3, or 1 with --quick)")
+    p.add_argument("--no-cohort", action="store_true",
+                   help="only the paper's first-K runs: not the RHC-versus-GH settings again on a cohort beside "
+                   "them (the quick grid has none)")
     p.add_argument("--out", default="runs/reproduce", help="folder of the reproduction (default runs/reproduce)")
     p.add_argument("--workers", type=int, help="parallel runs (default: the number of cores)")
     p.add_argument("--resume", action="store_true", help="finish a reproduction in --out")

@@ -164,6 +164,21 @@ def test_paired_ratios_pair_by_seed() -> None:
     assert s["geomean"] == pytest.approx(math.sqrt(0.75))
 
 
+def test_a_report_that_mixes_the_rules_compares_a_cohort_setting_on_its_cohort() -> None:
+    """In a report on the paper's WS (rsopt reproduce's), a setting measured on a cohort is compared on the
+    cohort's WS, the same passengers for every method; a first-K setting on each method's own WS."""
+    rows = []
+    for setting, cohort in (("first", False), ("co", True)):
+        for v, ws, cws in (("gh", 0.2, 0.4), ("x", 0.1, 0.6)):
+            rows += [{"setting": setting, "variant": v, "seed": seed, "status": "ok", "weighted_sum": ws * seed,
+                      "cohort_weighted_sum": cws * seed if cohort else math.nan,
+                      "cohort_size": 30.0 if cohort else math.nan} for seed in (1, 2)]
+    stats = report_stats(pd.DataFrame(rows), "gh").set_index("setting")
+    assert stats.loc["first", "metric"] == "weighted_sum" and stats.loc["first", "geomean"] == pytest.approx(0.5)
+    assert stats.loc["co", "metric"] == "cohort_weighted_sum" and stats.loc["co", "geomean"] == pytest.approx(1.5)
+    assert int(stats["m"].iloc[0]) == 2
+
+
 # ------------------------------------------------------------------------------------------ sweeps
 def test_sweep_writes_every_file(tmp_path: Path) -> None:
     """A sweep writes runs.csv, passengers.csv with run keys, report.md with paired ratios, and figures."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -16,6 +17,7 @@ from rsopt.experiment.reproduce import (
     PaperPreface,
     _setting_key,
     claims,
+    cohort_settings,
     paper_report,
     plan,
     settings,
@@ -49,6 +51,53 @@ def test_plan_covers_every_table(quick: bool) -> None:
     assert {s.seed for s in specs} == ({1} if quick else {1, 2, 3})
     if quick:
         assert len(specs) <= 30
+
+
+def test_the_full_grid_runs_the_versus_settings_again_on_a_cohort() -> None:
+    """Beside the paper's first-K runs (the same runs as without it), every method of every RHC-versus-GH
+    setting runs again on a cohort, with the same K sizing its window; the quick grid and --no-cohort run none."""
+    first = plan(False, cohort=False).specs()
+    full = plan(False).specs()
+    assert [s.key for s in full[:len(first)]] == [s.key for s in first]
+    extra = full[len(first):]
+    assert {s.options.measure for s in first} == {"first-k"} and {s.options.measure for s in extra} == {"cohort"}
+    st, co = settings(False), cohort_settings(settings(False))
+    for name in VERSUS.values():
+        assert co[name].options == replace(st[name].options, measure="cohort")
+        want = {(m, seed) for m in ("rhc", "rhc-paper", "gh", "gh-paper", "rtv") for seed in (1, 2, 3)}
+        assert {(s.variant.label, s.seed) for s in extra if s.setting == _setting_key(co[name], 0.5)} == want
+    assert len(extra) == len(VERSUS) * 5 * 3
+    assert all(s.options.measure == "first-k" for s in plan(True).specs())
+
+
+def _with_cohort(runs: pd.DataFrame, rhc_ws: float, gh_ws: float) -> pd.DataFrame:
+    """``runs`` and the cohort runs of the RHC-versus-GH settings, with cohort WS ``rhc_ws`` and ``gh_ws``."""
+    co = cohort_settings(settings(False))
+    rows = [dict(setting=_setting_key(co[name], 0.5), variant=m, seed=seed, status="ok", weighted_sum=0.5,
+                 cohort_weighted_sum=ws * (1 + 0.01 * seed), cohort_size=30.0, cohort_unserved=1.0,
+                 cohort_wait_min=6.0, cohort_travel_min=7.0, occupancy=2.0, mean_travel_min=5.0, mean_wait_min=5.0)
+            for name in VERSUS.values() for m, ws in (("rhc", rhc_ws), ("gh", gh_ws)) for seed in (1, 2, 3)]
+    return pd.concat([runs, pd.DataFrame(rows).assign(wall_s=1.0, decision_ms_median=1.0, decision_ms_p95=2.0)],
+                     ignore_index=True)
+
+
+def test_the_report_shows_the_cohort_beside_the_paper_rule() -> None:
+    """The cohort runs get a table beside the first-K figures and the RHC-versus-GH claim again on the
+    cohort's WS, in the same family; runs without them say so and change nothing else."""
+    plain = paper_report(_fake_runs(0.1, 0.2, True), quick=False)
+    assert "No cohort runs in these runs" in plain
+    text = paper_report(_with_cohort(_fake_runs(0.1, 0.2, True), 0.19, 0.2), quick=False)
+    table = text.split("### The RHC-versus-GH settings on a cohort")[1].split("## The paper's claims")[0]
+    assert "| T5 | NYC 10x10, TLC pairs at 16/min, 8 vehicles, 50 measured | `rhc` | 5.00 |" in table
+    assert "| 30.0 | 1.0 | 6.00 | 7.00 | 0.19" in table
+    versus = text.split("**RHC's")[1].split("**Occupancy")[0]
+    first, cohort = versus.split("The same claim on the cohort")
+    assert "`rhc` / `gh` | 0.500" in first and "does not hold" not in first
+    # on the cohort rhc is at 0.95 of gh: the claim's factor 1.8 does not hold there
+    assert "`rhc` / `gh` | 0.950" in cohort and "does not hold" in cohort and "holds" not in cohort.replace(
+        "does not hold", "")
+    head = "### The RHC-versus-GH settings on a cohort"
+    assert plain.split(head)[0] == text.split(head)[0]  # the paper's tables and T9: the first-K runs alone
 
 
 def _fake_runs(rhc_ws: float, gh_ws: float, occ_up: bool) -> pd.DataFrame:

@@ -58,13 +58,31 @@ def paired_ratios(runs: pd.DataFrame, baseline: str, metric: str = DEFAULT_METRI
     return joined[["setting", "variant", "seed", metric, "base", "ratio"]].reset_index(drop=True)
 
 
+def measures_cohort(runs: pd.DataFrame) -> bool:
+    """The runs (of one setting) measured a cohort: their table has cohort figures."""
+    return "cohort_size" in runs and bool(pd.to_numeric(runs["cohort_size"], errors="coerce").notna().any())
+
+
+def setting_metric(runs: pd.DataFrame, setting: str, metric: str = DEFAULT_METRIC) -> str:
+    """The column the methods of ``setting`` are compared on: the cohort's WS in a setting measured on a
+    cohort when the report's metric is the paper's WS (a report whose settings mix the two rules, as
+    ``rsopt reproduce``'s), else the report's metric."""
+    if metric == DEFAULT_METRIC and measures_cohort(runs[runs["setting"] == setting]):
+        return "cohort_weighted_sum"
+    return metric
+
+
 def setting_comparisons(runs: pd.DataFrame, baseline: str | None, metric: str = DEFAULT_METRIC) -> list[Comparison]:
-    """Every variant against ``baseline`` in its own setting, where at least one seed pairs them."""
+    """Every variant against ``baseline`` in its own setting, on :func:`setting_metric`, where at least one
+    seed pairs them."""
     if not baseline:
         return []
-    pairs = paired_ratios(runs, baseline, metric)
-    keys = dict.fromkeys(zip(pairs["setting"], pairs["variant"], strict=True))
-    return [Comparison(str(s), str(v), str(s), baseline, metric) for s, v in keys]
+    out = []
+    for setting in dict.fromkeys(runs["setting"]):
+        col = setting_metric(runs, str(setting), metric)
+        pairs = paired_ratios(runs[runs["setting"] == setting], baseline, col)
+        out += [Comparison(str(setting), str(v), str(setting), baseline, col) for v in dict.fromkeys(pairs["variant"])]
+    return out
 
 
 def report_stats(runs: pd.DataFrame, baseline: str | None, extra: Sequence[Comparison] = (),
@@ -83,7 +101,7 @@ def method_table(runs: pd.DataFrame) -> pd.DataFrame:
             v = pd.to_numeric(ok[col], errors="coerce").dropna()
             return float(v.mean()) if len(v) else math.nan
 
-        cohort = "cohort_size" in g and bool(pd.to_numeric(g["cohort_size"], errors="coerce").notna().any())
+        cohort = measures_cohort(g)
         pre = "cohort_" if cohort else ""  # a cohort's W, Y and WS are its own passengers'
         ws = pd.to_numeric(ok[f"{pre}weighted_sum"], errors="coerce").dropna()
         rows.append({
@@ -194,12 +212,13 @@ def setting_sections(runs: pd.DataFrame, baseline: str | None, fig_dir: str | No
                 [[r.variant, f"{r.ok}/{r.runs}", _f(r.W_min, 2), _f(r.Y_min, 2), _f(r.WS, 4), _f(r.WS_sd, 4),
                   _f(r.detour, 2), _f(r.occupancy, 2), _f(r.served, 1), _f(r.waiting_at_end, 1),
                   _f(r.empty_km, 1)] for r in m.itertuples()]))
-        here = _versus_rows(stats, setting, baseline, metric)
+        col = setting_metric(runs, str(setting), metric)
+        here = _versus_rows(stats, setting, baseline, col)
         if baseline:
             if baseline not in set(runs[runs["setting"] == setting]["variant"]):
                 parts.append(f"\nNo paired ratios: the reference method `{baseline}` is not in this comparison.")
             elif len(here):
-                parts.append("\n" + versus_table(here, baseline, metric))
+                parts.append("\n" + versus_table(here, baseline, col))
         parts.append("\nDecision wall time (ms; mean over runs of each run's median and p95, max over runs) and "
                      "run wall time (s):\n")
         parts.append(md_table(
@@ -302,12 +321,13 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
                 axes[0].invert_yaxis()
             fig.suptitle(str(setting), fontsize=9)
             written.append(_save(plt, fig, fig_dir / f"{s}-times.png"))
-        here = _versus_rows(stats, str(setting), baseline, metric)
+        col = setting_metric(runs, str(setting), metric)
+        here = _versus_rows(stats, str(setting), baseline, col)
         if baseline and len(here):
             fig, ax = plt.subplots(figsize=(min(16.0, max(4.0, 0.6 * len(here) + 2)), 4.2))
             shown = [1.0]  # the axis covers the seeds and the 95% intervals; wider adjusted ones run off it
             for k, row in enumerate(here.to_dict("records")):
-                c = Comparison(str(setting), str(row["variant"]), str(setting), baseline, metric)
+                c = Comparison(str(setting), str(row["variant"]), str(setting), baseline, col)
                 v = paired_values(runs, c)["ratio"].to_numpy(dtype=float)
                 v = v[np.isfinite(v) & (v > 0)]
                 jitter = np.linspace(-0.15, 0.15, len(v)) if len(v) > 1 else np.zeros(len(v))
@@ -333,7 +353,7 @@ def write_figures(out: Path, runs: pd.DataFrame, passengers: pd.DataFrame, basel
             ax.axhline(1.0, color="grey", linestyle="--", linewidth=1)
             ax.set_xticks(range(len(here)))
             ax.set_xticklabels(list(here["variant"]), rotation=35, ha="right", fontsize=7)
-            ax.set_ylabel(f"{metric_name(metric)} / {metric_name(metric)} of {baseline} (same seed)")
+            ax.set_ylabel(f"{metric_name(col)} / {metric_name(col)} of {baseline} (same seed)")
             ax.set_title(f"{setting}\ngeometric mean; 95% (black), adjusted m = {int(here['m'].iloc[0])} (grey)",
                          fontsize=8)
             written.append(_save(plt, fig, fig_dir / f"{s}-ratios.png"))

@@ -46,6 +46,8 @@ EXTRA = ("rtv",)
 BASELINE = "gh"
 #: The claim "RHC's WS beats GH's by a factor of 1.8-2.5": RHC / GH below 1 / 1.8.
 FACTOR = 1.8
+#: The column the cohort runs beside the paper's rule are compared on.
+COHORT_METRIC = "cohort_weighted_sum"
 
 
 @dataclass(frozen=True)
@@ -292,9 +294,42 @@ def paper_report(runs: pd.DataFrame, quick: bool, stats: pd.DataFrame | None = N
                          _f(float(pd.to_numeric(g["decision_ms_median"]).mean()), 2),
                          _f(float(pd.to_numeric(g["decision_ms_p95"]).mean()), 2)])
     out.append(md_table(["setting", "method", "paper s", "our run wall s", "decision ms median", "p95"], rows))
+    out += ["", *cohort_table(runs, st)]
     out += ["", "## The paper's claims, checked", ""]
     out += claims(runs, st, stats, metric)
     return "\n".join(out)
+
+
+def cohort_table(runs: pd.DataFrame, st: dict[str, Setting]) -> list[str]:
+    """The RHC-versus-GH settings on the cohort beside the paper's first-K rule, from the runs of both."""
+    co = cohort_settings(st)
+    lines = ["### The RHC-versus-GH settings on a cohort", ""]
+    have = set(runs["setting"])
+    if not any(_setting_key(c, 0.5) in have for c in co.values()):
+        return lines + ["No cohort runs in these runs (the quick grid has none; `rsopt reproduce --no-cohort` "
+                        "runs none; records made before the reproduction ran them have none)."]
+    lines += ["The paper's rule measures each method's own first K deliveries after the warm-up (the tables "
+              "above): under overload a method that serves short or nearby trips first looks better without "
+              "serving anyone better. Here the same settings are measured as `rsopt compare` measures them: on "
+              "the cohort of passengers requesting in a window that holds about K requests at the setting's "
+              "rate, the same passengers for every method of a seed, followed until delivered or the drain limit "
+              "(2 h after the window); a cohort passenger still waiting or riding then counts in 'unserved' "
+              "with times censored there (lower bounds). Means over seeds of the runs that finished, ω = 0.5 "
+              "(docs/compare.md).", ""]
+    rows = []
+    for table, name in VERSUS.items():
+        first, cohort = _setting_key(st[name], 0.5), _setting_key(co[name], 0.5)
+        for m in (*RHC, *GH, *EXTRA):
+            if not len(runs[(runs["variant"] == m) & runs["setting"].isin((first, cohort))]):
+                continue
+            rows.append([table, st[name].about, f"`{m}`", _f(_mean(runs, first, m, "mean_wait_min")),
+                         _f(_mean(runs, first, m, "mean_travel_min")), _f(_mean(runs, first, m, "weighted_sum"), 3),
+                         _f(_mean(runs, cohort, m, "cohort_size"), 1), _f(_mean(runs, cohort, m, "cohort_unserved"), 1),
+                         _f(_mean(runs, cohort, m, "cohort_wait_min")), _f(_mean(runs, cohort, m, "cohort_travel_min")),
+                         _f(_mean(runs, cohort, m, "cohort_weighted_sum"), 3)])
+    lines.append(md_table(["table", "setting", "method", "first-K W", "first-K Y", "first-K WS", "cohort",
+                           "unserved", "cohort W", "cohort Y", "cohort WS"], rows))
+    return lines
 
 
 def _versus(st: dict[str, Setting], metric: str) -> list[tuple[str, str, str, str, Comparison]]:
@@ -332,6 +367,8 @@ RISES = (("Occupancy rises with ω", "occupancy"), ("Y rises with ω", "mean_tra
 def claim_comparisons(runs: pd.DataFrame, st: dict[str, Setting], metric: str = DEFAULT_METRIC) -> list[Comparison]:
     """Every paired comparison a claim of spec §6 is decided on, of those the runs can make (a seed pairs them)."""
     comps = [c for *_, c in _versus(st, metric)]
+    if COHORT_METRIC in runs:
+        comps += [c for *_, c in _versus(cohort_settings(st), COHORT_METRIC)]
     for _, col in RISES:
         comps += [c for *_, steps in _rises(st, col) for c in steps]
     comps += [c for *_, c in _fleets(st, metric)]
@@ -386,6 +423,21 @@ def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | Non
                      _to_resolve([(row, cut, v)])])
     lines.append(md_table(["table", "setting", "ratio", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
                          "seeds to resolve"], rows))
+    rows = []
+    co = cohort_settings(st)
+    for table, setting, r, g, c in _versus(co, COHORT_METRIC):
+        row = found.get(c)
+        if row is None:
+            continue
+        v = _verdict(row, cut, "below")
+        rows.append([table, co[setting].about, f"`{r}` / `{g}`", _ratio_text(row), _adjusted_text(row), v,
+                     _to_resolve([(row, cut, v)])])
+    if rows:
+        lines += ["", "The same claim on the cohort of each setting (the table above it; not the paper's rule, so "
+                  "not its verdict): paired ratio of the cohort's WS, decided by the same rule, the interval "
+                  "adjusted in the same family:", ""]
+        lines.append(md_table(["table", "setting", "ratio", "geometric mean [95% CI]", f"adjusted (m = {m})",
+                               "on the cohort", "seeds to resolve"], rows))
     for what, col in RISES:
         lines += ["", f"**{what}** (T1, T4, T6): means at ω = 0.05 / 0.5 / 0.95, and the paired ratios of the "
                   "same method at ω 0.5 / 0.05 and 0.95 / 0.5 on the same seeds (threshold: both above 1).", ""]
