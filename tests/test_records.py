@@ -30,15 +30,19 @@ def test_the_report_comes_back_from_the_records(folder: Path, tmp_path: Path) ->
 
 @pytest.mark.parametrize("folder", FOLDERS, ids=[f.name for f in FOLDERS])
 def test_every_method_of_a_seed_has_the_same_cohort(folder: Path) -> None:
-    """Under the cohort rule the measured passengers of every method of a setting and seed are the same ids."""
+    """Under the cohort rule the measured passengers of every method of a setting and seed are the same ids
+    (the finished runs of the settings measured on a cohort; a reproduction has settings of both rules)."""
     runs = pd.read_csv(folder / "runs.csv")
-    if not runs["setting"].str.contains("measure cohort").all():
-        pytest.skip("not a cohort sweep")
-    assert (runs["status"] == "ok").all()
+    runs = runs[runs["setting"].str.contains("measure cohort") & (runs["status"] == "ok")]
+    if not len(runs):
+        pytest.skip("no finished run measured on a cohort")
     table = folder / "passengers.csv"
     passengers = pd.read_csv(table if table.exists() else folder / "passengers.csv.gz")  # packed: rsopt report --pack
-    measured = passengers[passengers["measured"]]
-    for (_, _), group in measured.groupby(["setting", "seed"]):
+    finished = pd.MultiIndex.from_frame(runs[["setting", "variant", "seed"]])
+    measured = passengers[passengers["measured"]
+                          & pd.MultiIndex.from_frame(passengers[["setting", "variant", "seed"]]).isin(finished)]
+    for (setting, seed), group in measured.groupby(["setting", "seed"]):
         ids = {v: tuple(sorted(g["passenger"])) for v, g in group.groupby("variant")}
         assert len(set(ids.values())) == 1, ids
-        assert len(ids) == runs["variant"].nunique()
+        here = runs[(runs["setting"] == setting) & (runs["seed"] == seed)]
+        assert len(ids) == len(here) > 1

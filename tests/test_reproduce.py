@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
+from rsopt.core.instances import get_instance
+from rsopt.engines.base import stop_rule
 from rsopt.experiment.reproduce import (
     FLEETS,
     OMEGAS,
@@ -67,6 +70,12 @@ def test_the_full_grid_runs_the_versus_settings_again_on_a_cohort() -> None:
         want = {(m, seed) for m in ("rhc", "rhc-paper", "gh", "gh-paper", "rtv") for seed in (1, 2, 3)}
         assert {(s.variant.label, s.seed) for s in extra if s.setting == _setting_key(co[name], 0.5)} == want
     assert len(extra) == len(VERSUS) * 5 * 3
+    windows = {name: stop_rule(get_instance(co[name].instance), co[name].options) for name in VERSUS.values()}
+    assert {name: (w.warmup, w.window) for name, w in windows.items()} == {
+        "AA-7": (1200.0, 600.0), "NYC-8": (1200.0, 187.5), "NYC-28": (1200.0, 600.0), "NYC-38-1000": (0.0, 3888.0)}
+    committed = json.loads((Path(__file__).resolve().parents[1] / "docs" / "records" / "reproduce" / "sweep.json")
+                           .read_text())["runs"]
+    assert {r["key"] for r in committed} >= {s.key for s in first}  # the committed first-K runs are reused
     assert all(s.options.measure == "first-k" for s in plan(True).specs())
 
 
@@ -76,7 +85,8 @@ def _with_cohort(runs: pd.DataFrame, rhc_ws: float, gh_ws: float) -> pd.DataFram
     rows = [dict(setting=_setting_key(co[name], 0.5), variant=m, seed=seed, status="ok", weighted_sum=0.5,
                  cohort_weighted_sum=ws * (1 + 0.01 * seed), cohort_size=30.0, cohort_unserved=1.0,
                  cohort_wait_min=6.0, cohort_travel_min=7.0, occupancy=2.0, mean_travel_min=5.0, mean_wait_min=5.0)
-            for name in VERSUS.values() for m, ws in (("rhc", rhc_ws), ("gh", gh_ws)) for seed in (1, 2, 3)]
+            for name in VERSUS.values() for m, ws in (("rhc", rhc_ws), ("gh", gh_ws), ("gh-paper", 2 * gh_ws))
+            for seed in (1, 2, 3)]
     return pd.concat([runs, pd.DataFrame(rows).assign(wall_s=1.0, decision_ms_median=1.0, decision_ms_p95=2.0)],
                      ignore_index=True)
 
@@ -93,9 +103,15 @@ def test_the_report_shows_the_cohort_beside_the_paper_rule() -> None:
     versus = text.split("**RHC's")[1].split("**Occupancy")[0]
     first, cohort = versus.split("The same claim on the cohort")
     assert "`rhc` / `gh` | 0.500" in first and "does not hold" not in first
-    # on the cohort rhc is at 0.95 of gh: the claim's factor 1.8 does not hold there
-    assert "`rhc` / `gh` | 0.950" in cohort and "does not hold" in cohort and "holds" not in cohort.replace(
-        "does not hold", "")
+    # on the cohort rhc is at 0.95 of gh (does not hold) and at 0.475 of gh-paper (holds, the claim's own side)
+    rows = {line.split(" | ")[2]: line for line in cohort.splitlines() if line.startswith("| T5 |")}
+    assert "| 0.950 [" in rows["`rhc` / `gh`"] and "| does not hold |" in rows["`rhc` / `gh`"]
+    assert "| 0.475 [" in rows["`rhc` / `gh-paper`"] and "| holds |" in rows["`rhc` / `gh-paper`"]
+    # one family: the first-K comparisons, the cohort settings' against gh, and the cohort claims' against gh-paper
+    runs = _with_cohort(_fake_runs(0.1, 0.2, True), 0.19, 0.2)
+    plain_m = int(plain.split("adjusted for the m = ")[1].split(" ")[0])
+    assert f"adjusted for the m = {plain_m + 2 * len(VERSUS) + len(VERSUS)} comparisons" in text
+    assert len(runs[runs["setting"].str.contains("measure cohort")]) == 3 * 3 * len(VERSUS)
     head = "### The RHC-versus-GH settings on a cohort"
     assert plain.split(head)[0] == text.split(head)[0]  # the paper's tables and T9: the first-K runs alone
 
@@ -165,3 +181,22 @@ def test_the_sumo_quick_grid_time_the_docs_give_is_the_benchmark_row() -> None:
     elapsed = float(row["elapsed_wall_s"])
     assert elapsed <= float(row["target_s"])
     assert f"ran in {elapsed:.0f} s on the machine's 2 cores" in (root / "docs" / "results-sumo.md").read_text()
+
+
+def test_no_cohort_reaches_the_plan(monkeypatch: pytest.MonkeyPatch) -> None:
+    """`rsopt reproduce --no-cohort` plans the first-K grid alone; without it the cohort runs are planned."""
+    import rsopt.experiment.reproduce as reproduce
+    from rsopt.cli import build_parser
+
+    seen: list[bool] = []
+
+    def fake_plan(*args: object, cohort: bool = True, **kw: object) -> object:
+        seen.append(cohort)
+        raise RuntimeError("planned")
+
+    monkeypatch.setattr(reproduce, "plan", fake_plan)
+    for argv in (["reproduce", "--no-cohort"], ["reproduce"]):
+        args = build_parser().parse_args(argv)
+        with pytest.raises(RuntimeError, match="planned"):
+            args.func(args)
+    assert seen == [False, True]

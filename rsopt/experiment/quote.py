@@ -56,7 +56,7 @@ import pandas as pd
 from scipy.stats import kendalltau
 
 from rsopt.core.errors import InputError
-from rsopt.experiment.report import md_table, report_stats, versus_verdict
+from rsopt.experiment.report import md_table, report_stats, setting_metric, versus_verdict
 from rsopt.experiment.stats import DEFAULT_METRIC, Comparison, claim_verdict, metric_name, summarize
 from rsopt.experiment.store import SweepStore, finished_records
 from rsopt.experiment.sweep import Preface, preface_from_json, read_sweep_doc, spec_from_json, tables
@@ -225,8 +225,9 @@ def _stats(f: Folder, baseline: str | None, metric: str | None) -> tuple[pd.Data
         raise InputError(f"no variant {ref!r} (variants: {', '.join(dict.fromkeys(f.runs['variant']))})")
     met = metric or f.metric
     stats = report_stats(f.runs, ref, f.extra, metric=met)  # the report's family when ref and met are its own
+    compared_on = {s: setting_metric(f.runs, str(s), met) for s in dict.fromkeys(f.runs["setting"])}
     return stats[(stats["ref_variant"] == ref) & (stats["setting"] == stats["ref_setting"])
-                 & (stats["metric"] == met)], ref, met
+                 & (stats["metric"] == stats["setting"].map(compared_on))], ref, met
 
 
 def _labels(settings: Sequence[str]) -> list[str]:

@@ -65,8 +65,11 @@ def measures_cohort(runs: pd.DataFrame) -> bool:
 
 def setting_metric(runs: pd.DataFrame, setting: str, metric: str = DEFAULT_METRIC) -> str:
     """The column the methods of ``setting`` are compared on: the cohort's WS in a setting measured on a
-    cohort when the report's metric is the paper's WS (a report whose settings mix the two rules, as
-    ``rsopt reproduce``'s), else the report's metric."""
+    cohort when the report's metric is the paper's WS, else the report's metric.
+
+    A cohort run's ``weighted_sum`` is of the passengers it delivered, not of its cohort. A report on the
+    paper's WS holds cohort settings when its settings mix the two rules (``rsopt reproduce``'s), or when
+    a killed sweep left no metric in ``sweep.json``."""
     if metric == DEFAULT_METRIC and measures_cohort(runs[runs["setting"] == setting]):
         return "cohort_weighted_sum"
     return metric
