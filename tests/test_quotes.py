@@ -87,6 +87,7 @@ def test_a_sweep_agrees_with_itself(tmp_path: Path) -> None:
     ("<!-- rsopt quote ratios nowhere -->x<!-- rsopt end -->", "holds no comparison"),
     ("<!-- rsopt quote preface FOLDER -->x<!-- rsopt end -->", "its report has no preface to quote"),
     ("<!-- rsopt quote ratios FOLDER labels=a,b -->x<!-- rsopt end -->", "labels= names 2 columns; the table has 1"),
+    ("<!-- rsopt quote ratio FOLDER rhc/gh show=mean -->x<!-- rsopt end -->", "show='mean' is not one of all, "),
 ])
 def test_a_quote_that_cannot_be_read_is_one_line(tmp_path: Path, body: str, message: str) -> None:
     doc = _doc(tmp_path, body)

@@ -19,8 +19,9 @@ rewrites them. The kinds:
     of the per-seed paired ratios to ``baseline`` (default: the sweep's) with its interval adjusted for
     the m comparisons of the folder's family (:func:`rsopt.experiment.report.report_stats`, the numbers
     of its report when ``baseline`` and ``metric`` are the report's), bold where that interval clears 1.
-``ratio FOLDER VARIANT/REF [setting=TEXT] [metric=M] [show=all|geomean|interval|verdict] [threshold=X]``
-    one such cell inline (``setting`` picks, by a part of its name, the setting when there are several);
+``ratio FOLDER VARIANT/REF [setting=TEXT] [metric=M] [show=all|geomean|interval|verdict|m] [threshold=X]``
+    one such cell inline (``setting`` picks, by a part of its name, the setting when there are several;
+    ``show=m`` gives the number of comparisons its interval is adjusted for);
     ``show=verdict`` gives the claim rule's verdict on "the ratio is below ``threshold``" (default 1):
     holds, does not hold or inconclusive (:func:`rsopt.experiment.stats.claim_verdict`).
 ``mean FOLDER VARIANT COLUMN [setting=TEXT] [digits=N]``
@@ -207,10 +208,15 @@ def _f(x: float, nd: int = 3) -> str:
     return "–" if not math.isfinite(x) else f"{x:.{nd}f}"
 
 
+SHOWS = ("all", "geomean", "interval", "verdict", "m")
+
+
 def _cell(row: Mapping[str, Any], show: str = "all") -> str:
     g, lo, hi = float(row["geomean"]), float(row["adj_low"]), float(row["adj_high"])
     if show == "geomean":
         return _f(g)
+    if show == "m":  # the comparisons of the family its interval is adjusted for
+        return str(int(row["m"]))
     interval = f"[{_f(lo)}, {_f(hi)}]" if math.isfinite(lo) else "(one seed)"
     if show == "interval":
         return interval
@@ -284,6 +290,8 @@ def _ratio(f: Folder, pair: str, opts: Mapping[str, str]) -> str:
     if not len(hit):
         raise InputError(f"no comparison of {var!r} with {ref!r} in {s!r}")
     row = hit.iloc[0].to_dict()
+    if opts.get("show", "all") not in SHOWS:
+        raise InputError(f"show={opts['show']!r} is not one of {', '.join(SHOWS)}")
     if opts.get("show") == "verdict":  # the claim "ratio below threshold", decided on the adjusted interval
         return claim_verdict(float(row["adj_low"]), float(row["adj_high"]), float(opts.get("threshold", "1")), "below")
     return _cell(row, opts.get("show", "all"))
