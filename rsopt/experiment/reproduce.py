@@ -413,25 +413,20 @@ def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | Non
                  f"1/{FACTOR:g} = {cut:.3f}). Paired ratio RHC / GH on the same seeds: geometric mean [95% interval], "
                  "adjusted interval:")
     lines.append("")
-    rows = []
-    for table, setting, r, g, c in _versus(st, metric):
-        row = found.get(c)
-        if row is None:
-            continue
-        v = _verdict(row, cut, "below")
-        rows.append([table, st[setting].about, f"`{r}` / `{g}`", _ratio_text(row), _adjusted_text(row), v,
-                     _to_resolve([(row, cut, v)])])
+    def versus_rows(sts: dict[str, Setting], col: str) -> list[list[str]]:
+        rows = []
+        for table, setting, r, g, c in _versus(sts, col):
+            row = found.get(c)
+            if row is None:
+                continue
+            v = _verdict(row, cut, "below")
+            rows.append([table, sts[setting].about, f"`{r}` / `{g}`", _ratio_text(row), _adjusted_text(row), v,
+                         _to_resolve([(row, cut, v)])])
+        return rows
+
     lines.append(md_table(["table", "setting", "ratio", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
-                         "seeds to resolve"], rows))
-    rows = []
-    co = cohort_settings(st)
-    for table, setting, r, g, c in _versus(co, COHORT_METRIC):
-        row = found.get(c)
-        if row is None:
-            continue
-        v = _verdict(row, cut, "below")
-        rows.append([table, co[setting].about, f"`{r}` / `{g}`", _ratio_text(row), _adjusted_text(row), v,
-                     _to_resolve([(row, cut, v)])])
+                         "seeds to resolve"], versus_rows(st, metric)))
+    rows = versus_rows(cohort_settings(st), COHORT_METRIC)
     if rows:
         lines += ["", "The same claim on the cohort of each setting (the table above it; not the paper's rule, so "
                   "not its verdict): paired ratio of the cohort's WS, decided by the same rule, the interval "
