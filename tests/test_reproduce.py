@@ -96,7 +96,8 @@ def test_the_report_shows_the_cohort_beside_the_paper_rule() -> None:
     cohort's WS, in the same family; runs without them say so and change nothing else."""
     plain = paper_report(_fake_runs(0.1, 0.2, True), quick=False)
     assert "No cohort runs in these runs" in plain
-    text = paper_report(_with_cohort(_fake_runs(0.1, 0.2, True), 0.19, 0.2), quick=False)
+    runs = _with_cohort(_fake_runs(0.1, 0.2, True), 0.19, 0.2)
+    text = paper_report(runs, quick=False)
     table = text.split("### The RHC-versus-GH settings on a cohort")[1].split("## The paper's claims")[0]
     assert "| T5 | NYC 10x10, TLC pairs at 16/min, 8 vehicles, 50 measured | `rhc` | 5.00 |" in table
     assert "| 30.0 | 1.0 | 6.00 | 7.00 | 0.19" in table
@@ -108,7 +109,6 @@ def test_the_report_shows_the_cohort_beside_the_paper_rule() -> None:
     assert "| 0.950 [" in rows["`rhc` / `gh`"] and "| does not hold |" in rows["`rhc` / `gh`"]
     assert "| 0.475 [" in rows["`rhc` / `gh-paper`"] and "| holds |" in rows["`rhc` / `gh-paper`"]
     # one family: the first-K comparisons, the cohort settings' against gh, and the cohort claims' against gh-paper
-    runs = _with_cohort(_fake_runs(0.1, 0.2, True), 0.19, 0.2)
     plain_m = int(plain.split("adjusted for the m = ")[1].split(" ")[0])
     assert f"adjusted for the m = {plain_m + 2 * len(VERSUS) + len(VERSUS)} comparisons" in text
     assert len(runs[runs["setting"].str.contains("measure cohort")]) == 3 * 3 * len(VERSUS)

@@ -284,14 +284,14 @@ def _ratio(f: Folder, pair: str, opts: Mapping[str, str]) -> str:
     if "/" not in pair:
         raise InputError(f"{pair!r} is not VARIANT/REFERENCE")
     var, ref = pair.split("/", 1)
+    if opts.get("show", "all") not in SHOWS:
+        raise InputError(f"show={opts['show']!r} is not one of {', '.join(SHOWS)}")
     stats, _, _ = _stats(f, ref, opts.get("metric"))
     s = f.setting(opts.get("setting"))
     hit = stats[(stats["setting"] == s) & (stats["variant"] == var)]
     if not len(hit):
         raise InputError(f"no comparison of {var!r} with {ref!r} in {s!r}")
     row = hit.iloc[0].to_dict()
-    if opts.get("show", "all") not in SHOWS:
-        raise InputError(f"show={opts['show']!r} is not one of {', '.join(SHOWS)}")
     if opts.get("show") == "verdict":  # the claim "ratio below threshold", decided on the adjusted interval
         return claim_verdict(float(row["adj_low"]), float(row["adj_high"]), float(opts.get("threshold", "1")), "below")
     return _cell(row, opts.get("show", "all"))
