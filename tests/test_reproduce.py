@@ -56,23 +56,33 @@ def test_plan_covers_every_table(quick: bool) -> None:
         assert len(specs) <= 30
 
 
-def test_the_full_grid_runs_the_versus_settings_again_on_a_cohort() -> None:
-    """Beside the paper's first-K runs (the same runs as without it), every method of every RHC-versus-GH
-    setting runs again on a cohort, with the same K sizing its window; the quick grid and --no-cohort run none."""
+def test_the_full_grid_runs_every_setting_again_on_a_cohort() -> None:
+    """Beside the paper's first-K runs (the same runs as without it), every one of them runs again on a
+    cohort, with the same K sizing its window, the RHC-versus-GH settings first; the quick grid and
+    --no-cohort run none."""
     first = plan(False, cohort=False).specs()
     full = plan(False).specs()
     assert [s.key for s in full[:len(first)]] == [s.key for s in first]
     extra = full[len(first):]
     assert {s.options.measure for s in first} == {"first-k"} and {s.options.measure for s in extra} == {"cohort"}
     st, co = settings(False), cohort_settings(settings(False))
-    for name in VERSUS.values():
+    assert co.keys() == st.keys()
+    for name in st:
         assert co[name].options == replace(st[name].options, measure="cohort")
-        want = {(m, seed) for m in ("rhc", "rhc-paper", "gh", "gh-paper", "rtv") for seed in (1, 2, 3)}
-        assert {(s.variant.label, s.seed) for s in extra if s.setting == _setting_key(co[name], 0.5)} == want
-    assert len(extra) == len(VERSUS) * 5 * 3
-    windows = {name: stop_rule(get_instance(co[name].instance), co[name].options) for name in VERSUS.values()}
+    twin = {(s.instance, s.variant.label, s.seed, s.omega, replace(s.options, measure="cohort")) for s in first}
+    assert [(s.instance, s.variant.label, s.seed, s.omega, s.options) for s in extra] == sorted(
+        [(s.instance, s.variant.label, s.seed, s.omega, s.options) for s in extra],
+        key=lambda t: t[3] != 0.5 or t[4] not in {co[n].options for n in VERSUS.values()})
+    assert {(s.instance, s.variant.label, s.seed, s.omega, s.options) for s in extra} == twin
+    assert len(extra) == len(first)
+    versus = {_setting_key(co[name], 0.5) for name in VERSUS.values()}
+    n_versus = len(VERSUS) * 5 * 3
+    assert all(s.setting in versus for s in extra[:n_versus]) and not any(s.setting in versus
+                                                                           for s in extra[n_versus:])
+    windows = {name: stop_rule(get_instance(c.instance), c.options) for name, c in co.items()}
     assert {name: (w.warmup, w.window) for name, w in windows.items()} == {
-        "AA-7": (1200.0, 600.0), "NYC-8": (1200.0, 187.5), "NYC-28": (1200.0, 600.0), "NYC-38-1000": (0.0, 3888.0)}
+        "AA-7": (1200.0, 600.0), "AA-4": (1200.0, 600.0), "NYC-8": (1200.0, 187.5), "NYC-28": (1200.0, 600.0),
+        "NYC-38": (1200.0, 600.0), "NYC-38-1000": (0.0, 3888.0)}
     committed = json.loads((Path(__file__).resolve().parents[1] / "docs" / "records" / "reproduce" / "sweep.json")
                            .read_text())["runs"]
     assert {r["key"] for r in committed} >= {s.key for s in first}  # the committed first-K runs are reused

@@ -140,26 +140,23 @@ FLEETS = {"T3": ("AA-4", "AA-7"), "T8": ("NYC-28", "NYC-38")}
 
 
 def cohort_settings(st: Mapping[str, Setting]) -> dict[str, Setting]:
-    """The settings of the RHC-versus-GH tables measured on a cohort (rsopt compare's rule), keyed like ``st``.
+    """Every setting of the reproduction measured on a cohort (rsopt compare's rule), keyed like ``st``.
 
     Each is its first-k setting with ``measure="cohort"``: the passengers requesting in a window that
     holds about the setting's K at its rate (:func:`rsopt.engines.base.cohort_window`), the same for
     every method of a seed, followed until delivered or the default drain limit.
     """
-    out = {}
-    for name in VERSUS.values():
-        first = st[name]
-        out[name] = replace(first, options=replace(first.options, measure="cohort"),
-                            about=re.sub(r"(\d+) (measured|delivered)( \(quick\))?$",
-                                         r"a cohort of about \1 requests\3", first.about))
-    return out
+    return {name: replace(first, options=replace(first.options, measure="cohort"),
+                          about=re.sub(r"(\d+) (measured|delivered)( \(quick\))?$",
+                                       r"a cohort of about \1 requests\3", first.about))
+            for name, first in st.items()}
 
 
 def plan(quick: bool, seeds: tuple[int, ...] | None = None, engine: str = "builtin",
          travel_times: str = "free", cohort: bool = True) -> Experiment:
     """The runs of the reproduction: ω sweeps of RHC, RHC against GH, and the fleet comparisons, all under
-    the paper's first-K rule; with ``cohort`` (not in the quick grid) the RHC-versus-GH settings again on
-    a cohort (:func:`cohort_settings`), the figures the report shows beside the paper's rule."""
+    the paper's first-K rule; with ``cohort`` (not in the quick grid) every one of those runs again on a
+    cohort (:func:`cohort_settings`), the figures the report shows beside the paper's rule."""
     seeds = seeds or ((1,) if quick else (1, 2, 3))
     st = settings(quick, engine, travel_times)
     rhc = {m: variant(m) for m in RHC}
@@ -181,11 +178,10 @@ def plan(quick: bool, seeds: tuple[int, ...] | None = None, engine: str = "built
                 wanted[(name, 0.5, m)] = rhc[m]
     specs = [RunSpec(st[name].instance, v, s, w, st[name].options)
              for (name, w, _), v in wanted.items() for s in seeds]
-    if cohort and not quick:
+    if cohort and not quick:  # the RHC-versus-GH settings first: their runs were the first to be recorded
         co = cohort_settings(st)
-        specs += [RunSpec(co[name].instance, v, s, w, co[name].options)
-                  for (name, w, _), v in wanted.items() if name in co and w == 0.5
-                  for s in seeds]
+        order = sorted(wanted.items(), key=lambda kv: kv[0][0] not in VERSUS.values() or kv[0][1] != 0.5)
+        specs += [RunSpec(co[name].instance, v, s, w, co[name].options) for (name, w, _), v in order for s in seeds]
     variants = tuple(dict.fromkeys(v for v in wanted.values()))
     return Experiment(
         instances=tuple(dict.fromkeys(x.instance for x in st.values())), variants=variants, seeds=seeds,
