@@ -606,8 +606,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the travel times the methods plan on (free, file:PATH, online[:...]; docs/traveltimes.md)")
     p.add_argument("--seeds", help="seeds (default 1-3, or 1 with --quick)")
     p.add_argument("--no-cohort", action="store_true",
-                   help="only the paper's first-K runs: not the RHC-versus-GH settings again on a cohort beside "
-                   "them (the quick grid has none)")
+                   help="only the paper's first-K runs: not every one of them again on a cohort beside it (the "
+                   "quick grid has none)")
     p.add_argument("--out", default="runs/reproduce", help="folder of the reproduction (default runs/reproduce)")
     p.add_argument("--workers", type=int, help="parallel runs (default: the number of cores)")
     p.add_argument("--resume", action="store_true", help="finish a reproduction in --out")

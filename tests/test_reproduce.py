@@ -126,6 +126,57 @@ def test_the_report_shows_the_cohort_beside_the_paper_rule() -> None:
     assert plain.split(head)[0] == text.split(head)[0]  # the paper's tables and T9: the first-K runs alone
 
 
+def _with_sweep_cohort(runs: pd.DataFrame, occ_up: bool, more_vehicles_ws: float) -> pd.DataFrame:
+    """``runs`` and the cohort runs of the ω-sweep and fleet settings (``rhc`` only): cohort Y rising with
+    ω, occupancy rising or falling, and the larger fleet's cohort WS at ``more_vehicles_ws`` of the smaller's."""
+    co = cohort_settings(settings(False))
+    rows = []
+    for seed in (1, 2, 3):  # a setting in both tables keeps its fleet row (the first of a key is kept)
+        jitter = 1 + 0.01 * seed
+        for few, many in FLEETS.values():
+            for name, ws in ((few, 0.2), (many, 0.2 * more_vehicles_ws)):
+                rows.append(dict(setting=_setting_key(co[name], 0.5), variant="rhc", seed=seed,
+                                 cohort_weighted_sum=ws * jitter, cohort_travel_min=7.0, occupancy=2.0))
+        for name in SWEEPS.values():
+            for k, w in enumerate(OMEGAS):
+                rows.append(dict(setting=_setting_key(co[name], w), variant="rhc", seed=seed,
+                                 cohort_travel_min=6.0 + k, occupancy=(1.0 + k if occ_up else 3.0 - k),
+                                 cohort_weighted_sum=0.2 * jitter))
+    new = pd.DataFrame(rows).assign(status="ok", weighted_sum=0.5, cohort_size=30.0, cohort_unserved=0.0,
+                                    cohort_wait_min=6.0, mean_travel_min=5.0, mean_wait_min=5.0, wall_s=1.0,
+                                    decision_ms_median=1.0, decision_ms_p95=2.0)
+    return pd.concat([new, runs], ignore_index=True).drop_duplicates(["setting", "variant", "seed"])
+
+
+def test_the_report_shows_the_sweeps_and_fleets_on_a_cohort() -> None:
+    """With the cohort runs of the ω sweeps and fleets, the report gets their table beside the first-K
+    figures and every claim of those tables decided again on the cohort, in the same family; without them
+    the report is the one of the RHC-versus-GH cohort alone."""
+    versus_only = _with_cohort(_fake_runs(0.1, 0.2, True), 0.19, 0.2)
+    before = paper_report(versus_only, quick=False)
+    assert "### The ω sweeps and the fleets on a cohort" not in before
+    assert before.count("The same claim on the cohort") == 1
+    runs = _with_sweep_cohort(versus_only, occ_up=False, more_vehicles_ws=0.5)
+    text = paper_report(runs, quick=False)
+    table = text.split("### The ω sweeps and the fleets on a cohort")[1].split("## The paper's claims")[0]
+    assert "| T4 | NYC 10x10, TLC pairs at 16/min, 8 vehicles, 50 measured | `rhc` | 0.95 | 5.00 | 7.00 | 3.00 |" \
+        in table and "| 30.0 | 0.0 | 6.00 | 8.00 | 1.00 | 0.204 |" in table
+    assert "| T8 | NYC midtown, TLC pairs at 16/min, 38 vehicles, 160 measured | `rhc` | 0.5 |" in table
+    occ = text.split("**Occupancy")[1].split("**Y rises")[0]
+    first, cohort = occ.split("The same claim on the cohort")
+    assert "does not hold" not in first and "the cohort runs' occupancy" in cohort
+    assert sum("| does not hold |" in line for line in cohort.splitlines()) == len(SWEEPS)
+    y = text.split("**Y rises")[1].split("**More vehicles")[0].split("The same claim on the cohort")[1]
+    assert "the cohort's Y" in y and sum("| holds |" in line for line in y.splitlines()) == len(SWEEPS)
+    fleets = text.split("**More vehicles")[1].split("The same claim on the cohort")[1]
+    assert sum("| 0.500 [" in line and "| holds |" in line for line in fleets.splitlines()) == len(FLEETS)
+    # one family: the report before, and 2 steps of 2 rising columns per sweep and one ratio per fleet
+    m_before = int(before.split("adjusted for the m = ")[1].split(" ")[0])
+    assert f"adjusted for the m = {m_before + 2 * 2 * len(SWEEPS) + len(FLEETS)} comparisons" in text
+    head = "### The RHC-versus-GH settings on a cohort"
+    assert text.split(head)[0] == before.split(head)[0]  # the paper's tables and T9: the first-K runs alone
+
+
 def _fake_runs(rhc_ws: float, gh_ws: float, occ_up: bool) -> pd.DataFrame:
     st = settings(False)
     rows = []

@@ -325,6 +325,42 @@ def cohort_table(runs: pd.DataFrame, st: dict[str, Setting]) -> list[str]:
                          _f(_mean(runs, cohort, m, "cohort_weighted_sum"), 3)])
     lines.append(md_table(["table", "setting", "method", "first-K W", "first-K Y", "first-K WS", "cohort",
                            "unserved", "cohort W", "cohort Y", "cohort WS"], rows))
+    return lines + sweeps_cohort_table(runs, st, co)
+
+
+def _sweep_rows() -> list[tuple[str, str, float]]:
+    """(table, setting, ω) of the ω-sweep and fleet tables, in the paper's order."""
+    out = [(table, name, w) for table, name in SWEEPS.items() for w in OMEGAS]
+    return out + [(table, name, 0.5) for table, pair in FLEETS.items() for name in pair]
+
+
+def sweeps_cohort_table(runs: pd.DataFrame, st: dict[str, Setting], co: dict[str, Setting]) -> list[str]:
+    """The ω-sweep and fleet settings on the cohort beside the first-K rule; nothing when the runs have none
+    of their cohort runs beyond the RHC-versus-GH table's."""
+    versus = {_setting_key(co[name], 0.5) for name in VERSUS.values()}
+    own = {_setting_key(co[name], w) for _, name, w in _sweep_rows()} - versus
+    if not own & set(runs["setting"]):
+        return []
+    lines = ["", "### The ω sweeps and the fleets on a cohort", "",
+             "The settings of T1, T4, T6 (ω sweeps) and T3, T8 (fleets) measured both ways, as the table above: "
+             "each compares a method with itself in another setting, but the first-K sample of one setting holds "
+             "other passengers than that of the next, where a cohort holds the same requests for every ω of a "
+             "seed (a fleet's cohort the same requests for both fleets). 'occ' is the occupied vehicles' mean "
+             "load from the warm-up to the end of the run. Means over seeds of the runs that finished.", ""]
+    rows = []
+    for table, name, w in _sweep_rows():
+        first, cohort = _setting_key(st[name], w), _setting_key(co[name], w)
+        for m in RHC:
+            if not len(runs[(runs["variant"] == m) & (runs["setting"] == cohort)]):
+                continue
+            rows.append([table, st[name].about, f"`{m}`", f"{w:g}", _f(_mean(runs, first, m, "mean_wait_min")),
+                         _f(_mean(runs, first, m, "mean_travel_min")), _f(_mean(runs, first, m, "occupancy")),
+                         _f(_mean(runs, first, m, "weighted_sum"), 3), _f(_mean(runs, cohort, m, "cohort_size"), 1),
+                         _f(_mean(runs, cohort, m, "cohort_unserved"), 1),
+                         _f(_mean(runs, cohort, m, "cohort_wait_min")), _f(_mean(runs, cohort, m, "cohort_travel_min")),
+                         _f(_mean(runs, cohort, m, "occupancy")), _f(_mean(runs, cohort, m, "cohort_weighted_sum"), 3)])
+    lines.append(md_table(["table", "setting", "method", "ω", "first-K W", "first-K Y", "first-K occ", "first-K WS",
+                           "cohort", "unserved", "cohort W", "cohort Y", "cohort occ", "cohort WS"], rows))
     return lines
 
 
@@ -358,16 +394,25 @@ def _fleets(st: dict[str, Setting], metric: str) -> list[tuple[str, str, str, st
 
 
 RISES = (("Occupancy rises with ω", "occupancy"), ("Y rises with ω", "mean_travel_min"))
+#: The column a claim of :data:`RISES` is decided on in the cohort runs (occupancy is the run's, not a sample's).
+COHORT_COLUMN = {"occupancy": "occupancy", "mean_travel_min": "cohort_travel_min"}
+#: What a claim's cohort table compares, in its words.
+COHORT_WHAT = {"occupancy": "the cohort runs' occupancy", "mean_travel_min": "the cohort's Y", "WS": "the cohort's WS"}
 
 
 def claim_comparisons(runs: pd.DataFrame, st: dict[str, Setting], metric: str = DEFAULT_METRIC) -> list[Comparison]:
     """Every paired comparison a claim of spec §6 is decided on, of those the runs can make (a seed pairs them)."""
     comps = [c for *_, c in _versus(st, metric)]
+    co = cohort_settings(st)
     if COHORT_METRIC in runs:
-        comps += [c for *_, c in _versus(cohort_settings(st), COHORT_METRIC)]
+        comps += [c for *_, c in _versus(co, COHORT_METRIC)]
     for _, col in RISES:
         comps += [c for *_, steps in _rises(st, col) for c in steps]
+        if COHORT_METRIC in runs:
+            comps += [c for *_, steps in _rises(co, COHORT_COLUMN[col]) for c in steps]
     comps += [c for *_, c in _fleets(st, metric)]
+    if COHORT_METRIC in runs:
+        comps += [c for *_, c in _fleets(co, COHORT_METRIC)]
     return [c for c in comps if len(paired_values(runs, c))]
 
 
@@ -429,34 +474,54 @@ def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | Non
                   "adjusted in the same family:", ""]
         lines.append(md_table(["table", "setting", "ratio", "geometric mean [95% CI]", f"adjusted (m = {m})",
                                "on the cohort", "seeds to resolve"], rows))
-    for what, col in RISES:
-        lines += ["", f"**{what}** (T1, T4, T6): means at ω = 0.05 / 0.5 / 0.95, and the paired ratios of the "
-                  "same method at ω 0.5 / 0.05 and 0.95 / 0.5 on the same seeds (threshold: both above 1).", ""]
+    def rises_rows(sts: dict[str, Setting], col: str) -> list[list[str]]:
         rows = []
-        for table, setting, meth, steps in _rises(st, col):
+        for table, setting, meth, steps in _rises(sts, col):
             got = [found.get(c) for c in steps]
             if any(x is None for x in got):
                 continue
             step_rows = [x for x in got if x is not None]
-            vals = [_mean(runs, _setting_key(st[setting], w), meth, col) for w in OMEGAS]
+            vals = [_mean(runs, _setting_key(sts[setting], w), meth, col) for w in OMEGAS]
             verdicts = [_verdict(x, 1.0, "above") for x in step_rows]
-            rows.append([table, st[setting].about, f"`{meth}`", " / ".join(_f(v) for v in vals),
+            rows.append([table, sts[setting].about, f"`{meth}`", " / ".join(_f(v) for v in vals),
                          *(f"{_ratio_text(x)} {_adjusted_text(x)}" for x in step_rows), all_hold(verdicts),
                          _to_resolve([(x, 1.0, v) for x, v in zip(step_rows, verdicts, strict=True)])])
-        lines.append(md_table(["table", "setting", "method", "means", "ω 0.5 / 0.05 [95%] [adjusted]",
-                             "ω 0.95 / 0.5 [95%] [adjusted]", "claim", "seeds to resolve"], rows))
+        return rows
+
+    def fleet_rows(sts: dict[str, Setting], col: str) -> list[list[str]]:
+        rows = []
+        for table, few, many, meth, c in _fleets(sts, col):
+            row = found.get(c)
+            if row is None:
+                continue
+            v = _verdict(row, 1.0, "below")
+            rows.append([table, f"{sts[many].about} vs {sts[few].about}", f"`{meth}`", _ratio_text(row),
+                         _adjusted_text(row), v, _to_resolve([(row, 1.0, v)])])
+        return rows
+
+    co = cohort_settings(st)
+    on_cohort = ("The same claim on the cohort of each setting (not the paper's rule, so not its verdict): the "
+                 "same paired ratios of {what}, decided by the same rule, the intervals adjusted in "
+                 "the same family:")
+    for what, col in RISES:
+        lines += ["", f"**{what}** (T1, T4, T6): means at ω = 0.05 / 0.5 / 0.95, and the paired ratios of the "
+                  "same method at ω 0.5 / 0.05 and 0.95 / 0.5 on the same seeds (threshold: both above 1).", ""]
+        header = ["table", "setting", "method", "means", "ω 0.5 / 0.05 [95%] [adjusted]",
+                  "ω 0.95 / 0.5 [95%] [adjusted]", "claim", "seeds to resolve"]
+        lines.append(md_table(header, rises_rows(st, col)))
+        rows = rises_rows(co, COHORT_COLUMN[col])
+        if rows:
+            lines += ["", on_cohort.format(what=COHORT_WHAT[col]), ""]
+            lines.append(md_table([*header[:6], "on the cohort", header[7]], rows))
     lines += ["", f"**More vehicles lower {name}** (T3, T8): paired ratio {name}(more vehicles) / {name}(fewer), "
               "same seeds (threshold: below 1).", ""]
-    rows = []
-    for table, few, many, meth, c in _fleets(st, metric):
-        row = found.get(c)
-        if row is None:
-            continue
-        v = _verdict(row, 1.0, "below")
-        rows.append([table, f"{st[many].about} vs {st[few].about}", f"`{meth}`", _ratio_text(row),
-                     _adjusted_text(row), v, _to_resolve([(row, 1.0, v)])])
-    lines.append(md_table(["table", "settings", "method", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
-                         "seeds to resolve"], rows))
+    header = ["table", "settings", "method", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
+              "seeds to resolve"]
+    lines.append(md_table(header, fleet_rows(st, metric)))
+    rows = fleet_rows(co, COHORT_METRIC)
+    if rows:
+        lines += ["", on_cohort.format(what=COHORT_WHAT["WS"]), ""]
+        lines.append(md_table([*header[:5], "on the cohort", header[6]], rows))
     return lines
 
 
