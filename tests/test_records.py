@@ -31,7 +31,9 @@ def test_the_report_comes_back_from_the_records(folder: Path, tmp_path: Path) ->
 @pytest.mark.parametrize("folder", FOLDERS, ids=[f.name for f in FOLDERS])
 def test_every_method_of_a_seed_has_the_same_cohort(folder: Path) -> None:
     """Under the cohort rule the measured passengers of every method of a setting and seed are the same ids
-    (the finished runs of the settings measured on a cohort; a reproduction has settings of both rules)."""
+    (the finished runs of the settings measured on a cohort; a reproduction has settings of both rules),
+    and so are those of the settings that differ only in ω or fleet size (a reproduction's sweeps: the
+    same demand and window), so that a setting with a single method is checked against its siblings."""
     runs = pd.read_csv(folder / "runs.csv")
     runs = runs[runs["setting"].str.contains("measure cohort") & (runs["status"] == "ok")]
     if not len(runs):
@@ -41,8 +43,13 @@ def test_every_method_of_a_seed_has_the_same_cohort(folder: Path) -> None:
     finished = pd.MultiIndex.from_frame(runs[["setting", "variant", "seed"]])
     measured = passengers[passengers["measured"]
                           & pd.MultiIndex.from_frame(passengers[["setting", "variant", "seed"]]).isin(finished)]
-    for (setting, seed), group in measured.groupby(["setting", "seed"]):
-        ids = {v: tuple(sorted(g["passenger"])) for v, g in group.groupby("variant")}
-        assert len(set(ids.values())) == 1, ids
-        here = runs[(runs["setting"] == setting) & (runs["seed"] == seed)]
+    def demand(setting: pd.Series) -> pd.Series:  # the setting without what leaves demand and window alone
+        return setting.str.replace(r"(omega|vehicles) [0-9.]+, ", "", regex=True)
+
+    measured = measured.assign(demand=demand(measured["setting"]))
+    runs = runs.assign(demand=demand(runs["setting"]))
+    for (base, seed), group in measured.groupby(["demand", "seed"]):
+        ids = {run: tuple(sorted(g["passenger"])) for run, g in group.groupby(["setting", "variant"])}
+        assert len(set(ids.values())) == 1, (base, seed, sorted(ids))
+        here = runs[(runs["demand"] == base) & (runs["seed"] == seed)]
         assert len(ids) == len(here) > 1
