@@ -127,16 +127,18 @@ def test_the_report_shows_the_cohort_beside_the_paper_rule() -> None:
 
 
 def _with_sweep_cohort(runs: pd.DataFrame, occ_up: bool, more_vehicles_ws: float) -> pd.DataFrame:
-    """``runs`` and the cohort runs of the ω-sweep and fleet settings (``rhc`` only): cohort Y rising with
-    ω, occupancy rising or falling, and the larger fleet's cohort WS at ``more_vehicles_ws`` of the smaller's."""
+    """``runs`` and the cohort runs of the ω-sweep (``rhc``) and fleet (``rhc``, ``rhc-paper``) settings: cohort
+    Y rising with ω, occupancy rising or falling, and the larger fleet's cohort WS at ``more_vehicles_ws`` of
+    the smaller's."""
     co = cohort_settings(settings(False))
     rows = []
     for seed in (1, 2, 3):  # a setting in both tables keeps its fleet row (the first of a key is kept)
         jitter = 1 + 0.01 * seed
         for few, many in FLEETS.values():
             for name, ws in ((few, 0.2), (many, 0.2 * more_vehicles_ws)):
-                rows.append(dict(setting=_setting_key(co[name], 0.5), variant="rhc", seed=seed,
-                                 cohort_weighted_sum=ws * jitter, cohort_travel_min=7.0, occupancy=2.0))
+                rows += [dict(setting=_setting_key(co[name], 0.5), variant=m, seed=seed,
+                              cohort_weighted_sum=ws * jitter, cohort_travel_min=7.0, occupancy=2.0)
+                         for m in ("rhc", "rhc-paper")]
         for name in SWEEPS.values():
             for k, w in enumerate(OMEGAS):
                 rows.append(dict(setting=_setting_key(co[name], w), variant="rhc", seed=seed,
@@ -159,8 +161,9 @@ def test_the_report_shows_the_sweeps_and_fleets_on_a_cohort() -> None:
     runs = _with_sweep_cohort(versus_only, occ_up=False, more_vehicles_ws=0.5)
     text = paper_report(runs, quick=False)
     table = text.split("### The ω sweeps and the fleets on a cohort")[1].split("## The paper's claims")[0]
-    assert "| T4 | NYC 10x10, TLC pairs at 16/min, 8 vehicles, 50 measured | `rhc` | 0.95 | 5.00 | 7.00 | 3.00 |" \
-        in table and "| 30.0 | 0.0 | 6.00 | 8.00 | 1.00 | 0.204 |" in table
+    assert ("| T4 | NYC 10x10, TLC pairs at 16/min, 8 vehicles, 50 measured | `rhc` | 0.95 | 5.00 | 7.00 | 3.00 | "
+            "0.102 | 30.0 | 0.0 | 6.00 | 8.00 | 1.00 | 0.204 |") in table  # first-K W, Y, occ, WS; the cohort's
+    assert "| T3 | Ann Arbor, 4 vehicles, 30 measured | `rhc-paper` | 0.5 | – | – | – | – | 30.0 |" in table
     assert "| T8 | NYC midtown, TLC pairs at 16/min, 38 vehicles, 160 measured | `rhc` | 0.5 |" in table
     occ = text.split("**Occupancy")[1].split("**Y rises")[0]
     first, cohort = occ.split("The same claim on the cohort")
@@ -169,12 +172,24 @@ def test_the_report_shows_the_sweeps_and_fleets_on_a_cohort() -> None:
     y = text.split("**Y rises")[1].split("**More vehicles")[0].split("The same claim on the cohort")[1]
     assert "the cohort's Y" in y and sum("| holds |" in line for line in y.splitlines()) == len(SWEEPS)
     fleets = text.split("**More vehicles")[1].split("The same claim on the cohort")[1]
-    assert sum("| 0.500 [" in line and "| holds |" in line for line in fleets.splitlines()) == len(FLEETS)
-    # one family: the report before, and 2 steps of 2 rising columns per sweep and one ratio per fleet
+    assert sum("| 0.500 [" in line and "| holds |" in line for line in fleets.splitlines()) == 2 * len(FLEETS)
+    assert sum("`rhc-paper`" in line for line in fleets.splitlines()) == len(FLEETS)
+    # one family: the report before, 2 steps of 2 rising columns per sweep, a ratio per fleet and RHC, and
+    # rhc-paper's cohort runs in the two fleet settings that are RHC-versus-GH ones (T2's, T7's) against both GH
     m_before = int(before.split("adjusted for the m = ")[1].split(" ")[0])
-    assert f"adjusted for the m = {m_before + 2 * 2 * len(SWEEPS) + len(FLEETS)} comparisons" in text
+    assert f"adjusted for the m = {m_before + 2 * 2 * len(SWEEPS) + 2 * len(FLEETS) + 2 * 2} comparisons" in text
     head = "### The RHC-versus-GH settings on a cohort"
     assert text.split(head)[0] == before.split(head)[0]  # the paper's tables and T9: the first-K runs alone
+
+
+def test_the_sweeps_on_a_cohort_show_without_the_versus_cohort() -> None:
+    """Cohort runs of the ω sweeps and fleets alone still get their table (the RHC-versus-GH one says it has none)."""
+    co = cohort_settings(settings(False))
+    runs = _with_sweep_cohort(_fake_runs(0.1, 0.2, True), occ_up=True, more_vehicles_ws=0.5)
+    text = paper_report(runs[~runs["setting"].isin({_setting_key(co[n], 0.5) for n in VERSUS.values()})], quick=False)
+    assert "No cohort runs in these runs" not in text
+    assert "None of these settings was run on a cohort here." in text
+    assert "### The ω sweeps and the fleets on a cohort" in text
 
 
 def _fake_runs(rhc_ws: float, gh_ws: float, occ_up: bool) -> pd.DataFrame:

@@ -297,11 +297,14 @@ def paper_report(runs: pd.DataFrame, quick: bool, stats: pd.DataFrame | None = N
 
 
 def cohort_table(runs: pd.DataFrame, st: dict[str, Setting]) -> list[str]:
-    """The RHC-versus-GH settings on the cohort beside the paper's first-K rule, from the runs of both."""
+    """The settings on the cohort beside the paper's first-K rule, from the runs of both: the RHC-versus-GH
+    settings, then the ω sweeps and fleets (:func:`sweeps_cohort_table`)."""
     co = cohort_settings(st)
     lines = ["### The RHC-versus-GH settings on a cohort", ""]
     have = set(runs["setting"])
-    if not any(_setting_key(c, 0.5) in have for c in co.values()):
+    versus = any(_setting_key(co[name], 0.5) in have for name in VERSUS.values())
+    sweeps = sweeps_cohort_table(runs, st, co)
+    if not versus and not sweeps:
         return lines + ["No cohort runs in these runs (the quick grid has none; `rsopt reproduce --no-cohort` "
                         "runs none; records made before the reproduction ran them have none)."]
     lines += ["The paper's rule measures each method's own first K deliveries after the warm-up (the tables "
@@ -312,6 +315,8 @@ def cohort_table(runs: pd.DataFrame, st: dict[str, Setting]) -> list[str]:
               "(2 h after the window); a cohort passenger still waiting or riding then counts in 'unserved' "
               "with times censored there (lower bounds). Means over seeds of the runs that finished, ω = 0.5 "
               "(docs/compare.md).", ""]
+    if not versus:
+        return lines + ["None of these settings was run on a cohort here.", *sweeps]
     rows = []
     for table, name in VERSUS.items():
         first, cohort = _setting_key(st[name], 0.5), _setting_key(co[name], 0.5)
@@ -325,7 +330,7 @@ def cohort_table(runs: pd.DataFrame, st: dict[str, Setting]) -> list[str]:
                          _f(_mean(runs, cohort, m, "cohort_weighted_sum"), 3)])
     lines.append(md_table(["table", "setting", "method", "first-K W", "first-K Y", "first-K WS", "cohort",
                            "unserved", "cohort W", "cohort Y", "cohort WS"], rows))
-    return lines + sweeps_cohort_table(runs, st, co)
+    return lines + sweeps
 
 
 def _sweep_rows() -> list[tuple[str, str, float]]:
@@ -342,11 +347,14 @@ def sweeps_cohort_table(runs: pd.DataFrame, st: dict[str, Setting], co: dict[str
     if not own & set(runs["setting"]):
         return []
     lines = ["", "### The ω sweeps and the fleets on a cohort", "",
-             "The settings of T1, T4, T6 (ω sweeps) and T3, T8 (fleets) measured both ways, as the table above: "
-             "each compares a method with itself in another setting, but the first-K sample of one setting holds "
-             "other passengers than that of the next, where a cohort holds the same requests for every ω of a "
-             "seed (a fleet's cohort the same requests for both fleets). 'occ' is the occupied vehicles' mean "
-             "load from the warm-up to the end of the run. Means over seeds of the runs that finished.", ""]
+             "The settings of T1, T4, T6 (ω sweeps) and T3, T8 (fleets) measured both ways: each compares a "
+             "method with itself in another setting, but the first-K sample of one setting holds other passengers "
+             "than that of the next, where a cohort holds the same requests for every ω of a seed (a fleet's "
+             "cohort the same requests for both fleets). A cohort passenger never picked up counts travel 0, so "
+             "where cohort passengers are left waiting the cohort's Y is low. 'occ' is the run's: the mean load "
+             "of the vehicles while they carry anyone, from the warm-up to the end of the run (the K-th delivery "
+             "under first-K; the cohort's last delivery or the drain limit on the cohort), every passenger on "
+             "board counted. Means over seeds of the runs that finished.", ""]
     rows = []
     for table, name, w in _sweep_rows():
         first, cohort = _setting_key(st[name], w), _setting_key(co[name], w)
@@ -397,7 +405,10 @@ RISES = (("Occupancy rises with ω", "occupancy"), ("Y rises with ω", "mean_tra
 #: The column a claim of :data:`RISES` is decided on in the cohort runs (occupancy is the run's, not a sample's).
 COHORT_COLUMN = {"occupancy": "occupancy", "mean_travel_min": "cohort_travel_min"}
 #: What a claim's cohort table compares, in its words.
-COHORT_WHAT = {"occupancy": "the cohort runs' occupancy", "mean_travel_min": "the cohort's Y", "WS": "the cohort's WS"}
+COHORT_WHAT = {"occupancy": "the cohort runs' occupancy",
+               "mean_travel_min": "the cohort's Y (a cohort passenger never picked up counts 0, so the Y of a "
+                                  "setting that leaves passengers waiting is low)",
+               "WS": "the cohort's WS"}
 
 
 def claim_comparisons(runs: pd.DataFrame, st: dict[str, Setting], metric: str = DEFAULT_METRIC) -> list[Comparison]:
