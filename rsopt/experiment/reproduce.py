@@ -441,6 +441,12 @@ def _to_resolve(rows: list[tuple[Mapping[str, Any], float, str]]) -> str:
     return str(max(n for n in needs if n is not None))
 
 
+def _decided(cells: list[str], row: Mapping[str, Any], threshold: float, direction: Direction) -> list[str]:
+    """A claim table's row for one comparison: ``cells``, its ratio, adjusted interval, verdict, seeds to resolve."""
+    v = _verdict(row, threshold, direction)
+    return [*cells, _ratio_text(row), _adjusted_text(row), v, _to_resolve([(row, threshold, v)])]
+
+
 def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | None = None,
            metric: str = DEFAULT_METRIC) -> list[str]:
     """Each qualitative claim of spec §6, with the numbers that decide it and its verdict.
@@ -466,15 +472,8 @@ def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | Non
                  "adjusted interval:")
     lines.append("")
     def versus_rows(sts: dict[str, Setting], col: str) -> list[list[str]]:
-        rows = []
-        for table, setting, r, g, c in _versus(sts, col):
-            row = found.get(c)
-            if row is None:
-                continue
-            v = _verdict(row, cut, "below")
-            rows.append([table, sts[setting].about, f"`{r}` / `{g}`", _ratio_text(row), _adjusted_text(row), v,
-                         _to_resolve([(row, cut, v)])])
-        return rows
+        return [_decided([table, sts[setting].about, f"`{r}` / `{g}`"], found[c], cut, "below")
+                for table, setting, r, g, c in _versus(sts, col) if c in found]
 
     lines.append(md_table(["table", "setting", "ratio", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
                          "seeds to resolve"], versus_rows(st, metric)))
@@ -500,15 +499,8 @@ def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | Non
         return rows
 
     def fleet_rows(sts: dict[str, Setting], col: str) -> list[list[str]]:
-        rows = []
-        for table, few, many, meth, c in _fleets(sts, col):
-            row = found.get(c)
-            if row is None:
-                continue
-            v = _verdict(row, 1.0, "below")
-            rows.append([table, f"{sts[many].about} vs {sts[few].about}", f"`{meth}`", _ratio_text(row),
-                         _adjusted_text(row), v, _to_resolve([(row, 1.0, v)])])
-        return rows
+        return [_decided([table, f"{sts[many].about} vs {sts[few].about}", f"`{meth}`"], found[c], 1.0, "below")
+                for table, few, many, meth, c in _fleets(sts, col) if c in found]
 
     co = cohort_settings(st)
     on_cohort = ("The same claim on the cohort of each setting (not the paper's rule, so not its verdict): the "
