@@ -208,6 +208,11 @@ def _f(x: float | None, nd: int = 2) -> str:
     return "–" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
 
 
+def _means(runs: pd.DataFrame, key: str, method: str, cols: tuple[tuple[str, int], ...]) -> list[str]:
+    """The means over seeds of ``method`` in setting ``key`` of each (column, digits) of ``cols``, formatted."""
+    return [_f(_mean(runs, key, method, col), nd) for col, nd in cols]
+
+
 def _ratio_text(row: Mapping[str, Any]) -> str:
     """Geometric mean [95% interval] (n) of a row of :func:`~rsopt.experiment.stats.summarize`."""
     if not row["pairs"] or not math.isfinite(row["geomean"]):
@@ -323,11 +328,10 @@ def cohort_table(runs: pd.DataFrame, st: dict[str, Setting]) -> list[str]:
         for m in (*RHC, *GH, *EXTRA):
             if not len(runs[(runs["variant"] == m) & runs["setting"].isin((first, cohort))]):
                 continue
-            rows.append([table, st[name].about, f"`{m}`", _f(_mean(runs, first, m, "mean_wait_min")),
-                         _f(_mean(runs, first, m, "mean_travel_min")), _f(_mean(runs, first, m, "weighted_sum"), 3),
-                         _f(_mean(runs, cohort, m, "cohort_size"), 1), _f(_mean(runs, cohort, m, "cohort_unserved"), 1),
-                         _f(_mean(runs, cohort, m, "cohort_wait_min")), _f(_mean(runs, cohort, m, "cohort_travel_min")),
-                         _f(_mean(runs, cohort, m, "cohort_weighted_sum"), 3)])
+            rows.append([table, st[name].about, f"`{m}`",
+                         *_means(runs, first, m, (("mean_wait_min", 2), ("mean_travel_min", 2), ("weighted_sum", 3))),
+                         *_means(runs, cohort, m, (("cohort_size", 1), ("cohort_unserved", 1), ("cohort_wait_min", 2),
+                                                   ("cohort_travel_min", 2), ("cohort_weighted_sum", 3)))])
     lines.append(md_table(["table", "setting", "method", "first-K W", "first-K Y", "first-K WS", "cohort",
                            "unserved", "cohort W", "cohort Y", "cohort WS"], rows))
     return lines + sweeps
@@ -361,12 +365,12 @@ def sweeps_cohort_table(runs: pd.DataFrame, st: dict[str, Setting], co: dict[str
         for m in RHC:
             if not len(runs[(runs["variant"] == m) & (runs["setting"] == cohort)]):
                 continue
-            rows.append([table, st[name].about, f"`{m}`", f"{w:g}", _f(_mean(runs, first, m, "mean_wait_min")),
-                         _f(_mean(runs, first, m, "mean_travel_min")), _f(_mean(runs, first, m, "occupancy")),
-                         _f(_mean(runs, first, m, "weighted_sum"), 3), _f(_mean(runs, cohort, m, "cohort_size"), 1),
-                         _f(_mean(runs, cohort, m, "cohort_unserved"), 1),
-                         _f(_mean(runs, cohort, m, "cohort_wait_min")), _f(_mean(runs, cohort, m, "cohort_travel_min")),
-                         _f(_mean(runs, cohort, m, "occupancy")), _f(_mean(runs, cohort, m, "cohort_weighted_sum"), 3)])
+            rows.append([table, st[name].about, f"`{m}`", f"{w:g}",
+                         *_means(runs, first, m, (("mean_wait_min", 2), ("mean_travel_min", 2), ("occupancy", 2),
+                                                  ("weighted_sum", 3))),
+                         *_means(runs, cohort, m, (("cohort_size", 1), ("cohort_unserved", 1), ("cohort_wait_min", 2),
+                                                   ("cohort_travel_min", 2), ("occupancy", 2),
+                                                   ("cohort_weighted_sum", 3)))])
     lines.append(md_table(["table", "setting", "method", "ω", "first-K W", "first-K Y", "first-K occ", "first-K WS",
                            "cohort", "unserved", "cohort W", "cohort Y", "cohort occ", "cohort WS"], rows))
     return lines
@@ -477,7 +481,8 @@ def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | Non
 
     lines.append(md_table(["table", "setting", "ratio", "geometric mean [95% CI]", f"adjusted (m = {m})", "claim",
                          "seeds to resolve"], versus_rows(st, metric)))
-    rows = versus_rows(cohort_settings(st), COHORT_METRIC)
+    co = cohort_settings(st)
+    rows = versus_rows(co, COHORT_METRIC)
     if rows:
         lines += ["", "The same claim on the cohort of each setting (the table above it; not the paper's rule, so "
                   "not its verdict): paired ratio of the cohort's WS, decided by the same rule, the interval "
@@ -502,7 +507,6 @@ def claims(runs: pd.DataFrame, st: dict[str, Setting], stats: pd.DataFrame | Non
         return [_decided([table, f"{sts[many].about} vs {sts[few].about}", f"`{meth}`"], found[c], 1.0, "below")
                 for table, few, many, meth, c in _fleets(sts, col) if c in found]
 
-    co = cohort_settings(st)
     on_cohort = ("The same claim on the cohort of each setting (not the paper's rule, so not its verdict): the "
                  "same paired ratios of {what}, decided by the same rule, the intervals adjusted in "
                  "the same family:")
