@@ -493,8 +493,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--travel-times", default="free", metavar="MODEL",
                    help="the travel times every method plans on: free (default: length over the nominal speed), "
                    "file:PATH (per-edge times, per time bin, CSV or SUMO edgeData, as rsopt calibrate writes) "
-                   "or online[:refresh_s=S+prior_weight=N+window_s=S+prior=PATH] (learned from the run's "
-                   "traversals); docs/traveltimes.md")
+                   "or online[:refresh_s=S+prior_weight=N+window_s=S+turn_waits=0|1+prior=PATH] (learned from "
+                   "the run's traversals); docs/traveltimes.md")
     p.add_argument("--engine", default="builtin", help="what moves the vehicles: builtin (default) or sumo")
     # Engine settings (docs/sumo.md): passed to the engine as RunOptions.engine_options.
     p.add_argument("--engine-option", action="append", default=[], metavar="NAME=VALUE",

@@ -18,7 +18,7 @@ from rsopt.core.instances import get_instance
 from rsopt.core.methods import parse_variant
 from rsopt.core.metrics import summarize
 from rsopt.core.model import Objective
-from rsopt.core.network import Point, RoadNetwork
+from rsopt.core.network import Point, RoadNetwork, build_network
 from rsopt.core.traveltimes import (
     TravelModel,
     TravelTimeSpec,
@@ -52,6 +52,7 @@ def slow_file(tmp_path: Path, net: RoadNetwork, speed: float, *, lo: float = 1.5
     ("file:a/b.csv", TravelTimeSpec("file", "a/b.csv")),
     ("online", TravelTimeSpec("online")),
     ("online:refresh_s=60+prior=x.csv", TravelTimeSpec("online", "x.csv", refresh_s=60.0)),
+    ("online:turn_waits=0", TravelTimeSpec("online", turn_waits=False)),
 ])
 def test_specs_parse_and_print_back(text: str, spec: TravelTimeSpec) -> None:
     assert parse_travel_times(text) == spec
@@ -61,7 +62,7 @@ def test_specs_parse_and_print_back(text: str, spec: TravelTimeSpec) -> None:
 @pytest.mark.parametrize("text, words", [
     ("slow", "one of free"), ("file:", "needs a path"), ("online:speed=3", "no setting 'speed'"),
     ("online:refresh_s=-1", "not > 0"), ("online:refresh_s", "not name=value"), ("free:x", "takes no settings"),
-    ("online:prior=", "prior= needs a path"),
+    ("online:prior=", "prior= needs a path"), ("online:turn_waits=2", "turn_waits '2' is not 0 or 1"),
 ])
 def test_bad_specs_get_one_line(text: str, words: str) -> None:
     with pytest.raises(InputError, match=words) as err:
@@ -137,6 +138,43 @@ def test_routes_on_the_model_are_fastest_paths_in_road_meters(tmp_path: Path) ->
             assert segs[-1][2] == (y.offset if y.edge >= 0 else float(net.edge_length[segs[-1][0]]))
             for (e, _, b), (f, a, _) in zip(segs, segs[1:], strict=False):
                 assert b == float(net.edge_length[e]) and a == 0.0 and int(net.edge_to[e]) == int(net.edge_from[f])
+
+
+def _turn_network() -> RoadNetwork:
+    """Two roads a, b and the two turns between them, as SUMO's connection-aware network is built."""
+    nodes = ["a/0", "a/1", "b/0", "b/1"]
+    xy = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 10.0], [0.0, 10.0]])
+    rows = [("a", 0, 1, 100.0, 10.0), ("b", 2, 3, 100.0, 10.0), ("a->b", 1, 2, 10.0, 10.0),
+            ("b->a", 3, 0, 10.0, 10.0)]
+    return build_network("turns", nodes, xy, rows)
+
+
+def test_online_learns_a_turns_wait_apart_from_its_road() -> None:
+    """With turn_waits the wait before a junction goes to the turn, shrunk toward its road's mean wait,
+    and the road keeps its driving time; without, the road takes both and the turn keeps its prior."""
+    net = _turn_network()
+    a, b, ab, ba = (net.edge_ids.index(e) for e in ("a", "b", "a->b", "b->a"))
+    turn_edges = np.array(["->" in e for e in net.edge_ids])
+    for waits in (True, False):
+        m = TravelModel(TravelTimeSpec("online", turn_waits=waits, refresh_s=100.0), net, [10.0], turn_edges)
+        m.traversed(0, a, 0.0, 40.0, ab, 25.0)   # a in 15 s, then 25 s at the junction (prior a->b 1 s)
+        m.traversed(0, b, 40.0, 60.0, ba, 5.0)   # b in 15 s, then 5 s
+        times = m.times_at(150.0)
+        k = 2.0
+        if waits:
+            rho = 30.0 / 20.0  # the roads' level: 15 + 15 observed s over 10 + 10 prior s
+            assert times[a] == pytest.approx((k * rho * 10.0 + 15.0) / (k + 1))
+            delta = (24.0 + 4.0) / 2  # the turns' mean excess over their 1 s prior
+            w_a = (k * delta + 24.0) / (k + 1)  # a's mean wait, then a->b's own
+            assert times[ab] == pytest.approx(1.0 + (k * w_a + 24.0) / (k + 1))
+            w_b = (k * delta + 4.0) / (k + 1)
+            assert times[ba] == pytest.approx(1.0 + (k * w_b + 4.0) / (k + 1))
+        else:
+            rho = 60.0 / 20.0
+            assert times[a] == pytest.approx((k * rho * 10.0 + 40.0) / (k + 1))
+            assert times[ab] == pytest.approx(1.0) and times[ba] == pytest.approx(1.0)
+        # The traversal table keeps the whole, road and junction (what rsopt calibrate measures).
+        assert m.traversal_table()["leave_s"].tolist() == [40.0, 60.0]
 
 
 # ------------------------------------------------------------------------------------------ engines
@@ -224,7 +262,8 @@ def test_sumo_reports_traversals_and_learns_online() -> None:
     t = r.traversals
     assert t is not None and len(t) > 100 and (t["leave_s"] > t["enter_s"]).all()
     assert set(t["edge"]) <= set(NYC.network.edge_ids)
-    assert r.travel["level"] > 1.2  # SUMO's taxis are slower than free flow
+    assert r.travel["level"] > 1.1  # SUMO's taxis are slower than free flow, even without the junction waits
+    assert r.travel["turn_crossings"] > 50  # the waits learned on their turns (turn_waits, the default)
     assert r.travel["route_checks"] > 0 and r.travel["pickup_predicted"] > 10
     assert any("dispatched routes differ" in n for n in r.notes)
 
@@ -283,9 +322,13 @@ def test_an_online_runs_key_holds_every_setting_of_the_model() -> None:
     """A run's identity holds online's settings as resolved, defaults too, so a record made before a
     default changed (window_s was 1800 s) is not reused for `online` as it is now."""
     spec = RunSpec("nyc-10x10", parse_variant("gh"), 1, 0.5, RunOptions(travel_times="online"))
-    assert spec.identity()["online"] == {"refresh_s": 300.0, "prior_weight": 2.0, "window_s": 3600.0}
+    assert spec.identity()["online"] == {"refresh_s": 300.0, "prior_weight": 2.0, "window_s": 3600.0,
+                                         "turn_waits": True}
     old = replace(spec, options=RunOptions(travel_times="online:window_s=1800"))
     assert old.identity()["online"]["window_s"] == 1800.0 and old.key != spec.key
+    # Without turn waits (as every online run before the setting): the settings the records hold.
+    flat = replace(spec, options=RunOptions(travel_times="online:turn_waits=0"))
+    assert flat.identity()["online"] == {"refresh_s": 300.0, "prior_weight": 2.0, "window_s": 3600.0}
     assert "online" not in replace(spec, options=RunOptions()).identity()  # free: keys as before
 
 
@@ -309,5 +352,7 @@ def test_onlines_defaults_are_what_the_tuning_rule_picks_from_the_committed_reco
     spec.loader.exec_module(tune)
     table = tune.table(root / "docs" / "records" / "tune-online")
     chosen = tune.choose(table)
-    assert str(parse_travel_times(tune.SETTINGS[chosen])) == "online"  # the chosen settings print as the bare default
-    assert table.loc["free", "rhc"] > table.loc[chosen, "rhc"]
+    assert chosen == "window-3600"
+    final = tune.choose_turns(table)
+    assert str(parse_travel_times({**tune.SETTINGS, **tune.TURNS}[final])) == "online"  # prints as the bare default
+    assert table.loc["free", "rhc"] > table.loc[final, "rhc"]

@@ -10,7 +10,9 @@ A run chooses one model (``--travel-times``):
     ``edgeData`` output (``<interval begin end><edge id traveltime/>``), as ``rsopt calibrate`` writes.
 ``online[:name=value[+name=value]]``
     per-edge estimates learned during the run from the traversals the engine reports, shrunk toward a
-    prior (free flow, or ``prior=PATH``): see :class:`OnlineEstimate`.
+    prior (free flow, or ``prior=PATH``): see :class:`OnlineEstimate`. With ``turn_waits=1`` on a
+    connection-aware (turn-expanded) network, the time a vehicle waits before a junction is learned
+    per turn, on the connection edge it takes, instead of with the road it waits on.
 
 Methods do not see the model: they see a *planning network*, the road network whose edge "lengths"
 are the model's edge times times the fleet's reference speed ``v_ref`` (time-equivalent meters), and
@@ -49,6 +51,8 @@ ONLINE_SETTINGS = ("refresh_s", "prior_weight", "window_s")
 #: Columns of a travel-time CSV.
 TIME_COLUMNS = ("edge", "from_s", "to_s", "time_s")
 _SNAP = 1e-9
+#: The least time a learned turn takes (s): planning lengths stay positive.
+_MIN_TURN_S = 1e-3
 
 
 # ------------------------------------------------------------------------------------------- the spec
@@ -66,6 +70,9 @@ class TravelTimeSpec:
     #: ``online``: traversals older than this (simulated seconds) are forgotten. 3600 s was chosen on
     #: tuning seeds by ``benchmarks/tune_online.py`` (docs/traveltimes.md); it was 1800 s before.
     window_s: float = 3600.0
+    #: ``online``: learn junction waits per turn, on the connection edges, where the engine reports turns
+    #: (SUMO's connection-aware network); chosen on tuning seeds by ``benchmarks/tune_online.py``'s second stage.
+    turn_waits: bool = True
 
     def __str__(self) -> str:
         if self.kind == "free":
@@ -74,6 +81,8 @@ class TravelTimeSpec:
             return f"file:{self.path}"
         defaults = {f.name: f.default for f in fields(TravelTimeSpec)}
         opts = [f"{k}={getattr(self, k):g}" for k in ONLINE_SETTINGS if getattr(self, k) != defaults[k]]
+        if self.turn_waits != defaults["turn_waits"]:
+            opts.append(f"turn_waits={int(self.turn_waits)}")
         if self.path is not None:
             opts.append(f"prior={self.path}")
         return "online" + (":" + "+".join(opts) if opts else "")
@@ -83,9 +92,20 @@ class TravelTimeSpec:
         """The files the model reads (their content belongs to a run's identity)."""
         return (self.path,) if self.path is not None else ()
 
+    def identity(self) -> dict[str, float | bool]:
+        """``online``'s settings as resolved, defaults too (a run's key holds them: a default may change).
+
+        ``turn_waits`` is there when on: a record made before the setting existed learned without turns, and its
+        key stays what it was.
+        """
+        out: dict[str, float | bool] = {k: getattr(self, k) for k in ONLINE_SETTINGS}
+        if self.turn_waits:
+            out["turn_waits"] = True
+        return out
+
 
 def parse_travel_times(text: str) -> TravelTimeSpec:
-    """``free``, ``file:PATH`` or ``online[:refresh_s=S+prior_weight=N+window_s=S+prior=PATH]``.
+    """``free``, ``file:PATH`` or ``online[:refresh_s=S+prior_weight=N+window_s=S+turn_waits=0|1+prior=PATH]``.
 
     Raises :class:`InputError` (parameter ``travel_times``) naming what is wrong.
     """
@@ -104,6 +124,7 @@ def parse_travel_times(text: str) -> TravelTimeSpec:
         return TravelTimeSpec("file", rest)
     values: dict[str, float] = {}
     prior: str | None = None
+    turn_waits = TravelTimeSpec.turn_waits
     for part in filter(None, rest.split("+")):
         name, eq, value = part.partition("=")
         if not eq:
@@ -113,9 +134,14 @@ def parse_travel_times(text: str) -> TravelTimeSpec:
                 raise InputError(f"travel_times {raw!r}: prior= needs a path", param="travel_times")
             prior = value
             continue
+        if name == "turn_waits":
+            if value not in ("0", "1"):
+                raise InputError(f"travel_times {raw!r}: turn_waits {value!r} is not 0 or 1", param="travel_times")
+            turn_waits = value == "1"
+            continue
         if name not in ONLINE_SETTINGS:
             raise InputError(f"travel_times {raw!r}: online has no setting {name!r} ({', '.join(ONLINE_SETTINGS)}, "
-                             "prior)", param="travel_times")
+                             "turn_waits, prior)", param="travel_times")
         try:
             number = float(value)
         except ValueError:
@@ -123,7 +149,9 @@ def parse_travel_times(text: str) -> TravelTimeSpec:
         if not (math.isfinite(number) and number > 0):
             raise InputError(f"travel_times {raw!r}: {name} {value} is not > 0", param="travel_times")
         values[name] = number
-    return TravelTimeSpec("online", prior, **values)
+    d = TravelTimeSpec()
+    return TravelTimeSpec("online", prior, values.get("refresh_s", d.refresh_s),
+                          values.get("prior_weight", d.prior_weight), values.get("window_s", d.window_s), turn_waits)
 
 
 # ------------------------------------------------------------------------------------- a times table
@@ -288,10 +316,17 @@ class OnlineEstimate:
 
     At a refresh at time ``t`` over the traversals that ended in ``(t - window_s, t]``:
 
-    - the network's level ``ρ = Σ observed / Σ prior`` of those traversals (1 with none): how much
-      slower than the prior the network runs now, which also applies to the edges nobody drove;
-    - an edge with ``n`` traversals of mean ``x̄`` gets ``(k ρ prior + n x̄) / (k + n)``, ``k`` the
-      prior's weight in traversals.
+    - the network's level ``ρ = Σ observed / Σ prior`` of the roads' traversals (1 with none): how
+      much slower than the prior the roads run now, which also applies to the roads nobody drove;
+    - a road with ``n`` traversals of mean ``x̄`` gets ``(k ρ prior + n x̄) / (k + n)``, ``k`` the
+      prior's weight in traversals;
+    - with ``turn_waits``, what a turn (a connection edge) takes beyond its prior, the wait before the
+      junction and its crossing, is shrunk in two levels: the turns out of a road toward the network's
+      mean excess ``Δ`` of all turns driven, ``W = (k Δ + Σ excess) / (k + n)`` over them, and each
+      turn toward its road's ``W``, ``prior + (k W + Σ excess) / (k + n)`` over its own traversals. A
+      junction's wait is not proportional to the length of its internal lane, so turns are shrunk, not
+      scaled; a turn few taxis took is planned on the wait of its approach, not on a lucky sample of
+      its own (fastest paths would pick those). Without ``turn_waits``, turns keep the prior.
 
     A traversal during which the vehicle stopped (a pickup, a drop-off, an idle stop) is not one.
     """
@@ -302,26 +337,53 @@ class OnlineEstimate:
     def add(self, edge: int, t_in: float, t_out: float, prior_s: float) -> None:
         self.window.append((edge, t_in, t_out, prior_s))
 
-    def estimate(self, t: float, prior: np.ndarray, fixed: np.ndarray) -> tuple[np.ndarray, float, int]:
-        """The times at ``t``, the network's level ρ and the number of traversals used.
+    def estimate(self, t: float, prior: np.ndarray, approach: np.ndarray) -> tuple[np.ndarray, float, int]:
+        """The times at ``t``, the roads' level ρ and the number of traversals used.
 
-        ``fixed`` edges keep the prior: the engine reports no traversal of them (SUMO's connection
-        edges, whose driving time it counts with the edge before them).
+        ``approach`` gives, for each connection edge of a turn-expanded network (SUMO's), the road it
+        leaves, and -1 for the roads.
         """
         cut = t - self.spec.window_s
         self.window = [w for w in self.window if w[2] > cut]
         if not self.window:
             return prior.copy(), 1.0, 0
         a = np.array(self.window, dtype=np.float64)
-        edge, obs = a[:, 0].astype(np.int64), a[:, 2] - a[:, 1]
-        rho = float(obs.sum() / a[:, 3].sum())
-        n = np.bincount(edge, minlength=len(prior)).astype(np.float64)
-        total = np.bincount(edge, weights=obs, minlength=len(prior))
+        edge, obs, then = a[:, 0].astype(np.int64), a[:, 2] - a[:, 1], a[:, 3]
+        is_turn = approach >= 0
+        turn = is_turn[edge]
+        rho = float(obs[~turn].sum() / then[~turn].sum()) if (~turn).any() else 1.0
+        m = len(prior)
+        n = np.bincount(edge, minlength=m).astype(np.float64)
+        total = np.bincount(edge, weights=obs, minlength=m)
         k = self.spec.prior_weight
-        return np.where(fixed, prior, (k * rho * prior + total) / (k + n)), rho, len(a)
+        roads = (k * rho * prior + total) / (k + n)
+        if not (self.spec.turn_waits and turn.any()):
+            return np.where(is_turn, prior, roads), rho, len(a)
+        excess = obs[turn] - then[turn]
+        delta = float(excess.mean())
+        road = approach[edge[turn]]  # the road each turn traversal left
+        wait = (k * delta + np.bincount(road, weights=excess, minlength=m)) / (k + np.bincount(road, minlength=m))
+        own = np.bincount(edge[turn], weights=excess, minlength=m)
+        turns = prior + (k * wait[np.maximum(approach, 0)] + own) / (k + n)
+        return np.where(is_turn, np.maximum(turns, _MIN_TURN_S), roads), rho, len(a)
 
 
 # ------------------------------------------------------------------------------------------ the model
+def _approaches(network: RoadNetwork, turn_edges: np.ndarray) -> np.ndarray:
+    """For each turn edge the road it leaves (the one road into its tail), -1 for the roads."""
+    out = np.full(network.n_edges, -1, dtype=np.int64)
+    if not turn_edges.any():
+        return out
+    into: dict[int, int] = {}
+    for e in np.flatnonzero(~turn_edges):
+        into[int(network.edge_to[e])] = int(e)
+    for c in np.flatnonzero(turn_edges):
+        out[c] = into.get(int(network.edge_from[c]), -1)
+    if (out[turn_edges] < 0).any():
+        raise ValueError(f"network {network.name!r}: a turn edge leaves no road (not a turn-expanded network)")
+    return out
+
+
 class TravelModel:
     """One run's travel-time model: the planning network at each time, and what it learned.
 
@@ -330,10 +392,13 @@ class TravelModel:
     """
 
     def __init__(self, spec: TravelTimeSpec, network: RoadNetwork, speeds: Iterable[float],
-                 fixed: np.ndarray | None = None) -> None:
+                 turn_edges: np.ndarray | None = None) -> None:
         self.spec, self.net = spec, network
-        #: Edges the engine never reports (``online`` keeps their prior).
-        self.fixed = np.zeros(network.n_edges, dtype=bool) if fixed is None else np.asarray(fixed, dtype=bool)
+        #: The connection edges of a turn-expanded network: ``online`` learns them with ``turn_waits`` (from
+        #: what the engine reports of a junction, :meth:`traversed`), else keeps their prior.
+        self.turn_edges = (np.zeros(network.n_edges, dtype=bool) if turn_edges is None
+                           else np.asarray(turn_edges, dtype=bool))
+        self.approach = _approaches(network, self.turn_edges)
         speeds = [float(s) for s in speeds]
         self.v_ref = max(speeds) if speeds else 1.0
         self.free = free_times(network, self.v_ref)
@@ -346,6 +411,7 @@ class TravelModel:
         self._pass_cache: dict[int, tuple[PassengerView, PassengerView]] = {}
         self.refreshes = 0
         self.refresh_wall_s = 0.0
+        self.turn_crossings = 0  # junction crossings learned on their turn (``turn_waits``)
         self.rho = 1.0
         # Every traversal, in compact columns (24 bytes each: a 1,000-vehicle hour is about 9 MB).
         self._vehicle, self._edge = array("i"), array("i")
@@ -353,8 +419,8 @@ class TravelModel:
 
     @classmethod
     def for_run(cls, text: str, network: RoadNetwork, speeds: Iterable[float],
-                fixed: np.ndarray | None = None) -> TravelModel:
-        return cls(parse_travel_times(text), network, speeds, fixed)
+                turn_edges: np.ndarray | None = None) -> TravelModel:
+        return cls(parse_travel_times(text), network, speeds, turn_edges)
 
     # ------------------------------------------------------------------ times
     def prior_at(self, t: float) -> np.ndarray:
@@ -366,16 +432,29 @@ class TravelModel:
         self.network_at(t)
         return self._scale * self.free
 
-    def traversed(self, vehicle: int, edge: int, t_in: float, t_out: float) -> None:
-        """A vehicle drove the whole of ``edge`` from ``t_in`` to ``t_out`` without stopping."""
+    def traversed(self, vehicle: int, edge: int, t_in: float, t_out: float, turn: int = -1,
+                  junction_s: float = 0.0) -> None:
+        """A vehicle drove the whole of ``edge`` from ``t_in`` to ``t_out`` without stopping.
+
+        An engine that knows the turn the vehicle took at the end (the connection edge ``turn``) says
+        how much of the time was the junction's: the wait before it and its crossing (``junction_s``).
+        The traversal table keeps the whole (the road with its junction, as ``rsopt calibrate``
+        measures); ``online`` with ``turn_waits`` learns the two parts apart, the wait on the turn.
+        """
         if not t_out > t_in:
             return
         self._vehicle.append(vehicle)
         self._edge.append(edge)
         self._enter.append(t_in)
         self._leave.append(t_out)
-        if self.online is not None:
-            self.online.add(edge, t_in, t_out, float(self.prior_at(t_in)[edge]))
+        if self.online is None:
+            return
+        split = self.spec.turn_waits and turn >= 0 and 0.0 <= junction_s < t_out - t_in
+        t_mid = t_out - junction_s if split else t_out
+        self.online.add(edge, t_in, t_mid, float(self.prior_at(t_in)[edge]))
+        if split:
+            self.online.add(turn, t_mid, t_out, float(self.prior_at(t_mid)[turn]))
+            self.turn_crossings += 1
 
     # ------------------------------------------------------------------ the planning network
     def network_at(self, t: float) -> RoadNetwork:
@@ -391,7 +470,7 @@ class TravelModel:
             w0 = _time.perf_counter()
             prior = self.prior_at(t)
             if self.online is not None:
-                times, self.rho, _ = self.online.estimate(t, prior, self.fixed)
+                times, self.rho, _ = self.online.estimate(t, prior, self.approach)
             else:
                 times = prior
             lengths = times * self.v_ref
@@ -468,6 +547,7 @@ class TravelModel:
             out["file_coverage"] = self.table.coverage
         if self.online is not None:
             out["level"] = self.rho
+            out["turn_crossings"] = self.turn_crossings
         return out
 
     def notes(self) -> list[str]:
@@ -479,7 +559,8 @@ class TravelModel:
                        + (f"; {self.table.unknown_edges} rows name edges not in the network"
                           if self.table.unknown_edges else ""))
         if self.online is not None:
-            out.append(f"travel times online: {len(self._edge)} traversals observed; network level at the "
+            turns = f", {self.turn_crossings} junction waits learned on their turn" if self.turn_crossings else ""
+            out.append(f"travel times online: {len(self._edge)} traversals observed{turns}; network level at the "
                        f"last refresh {self.rho:.2f} times the prior")
         return out
 

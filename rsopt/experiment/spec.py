@@ -22,7 +22,7 @@ from typing import Any
 from rsopt.core.errors import InputError
 from rsopt.core.instances import InstanceLike, custom_instance, get_instance
 from rsopt.core.methods import Variant
-from rsopt.core.traveltimes import ONLINE_SETTINGS, parse_travel_times
+from rsopt.core.traveltimes import parse_travel_times
 from rsopt.engines.base import RunOptions
 
 #: RunOptions fields a sweep may set (with their ``rsopt run`` flags, for rerun commands and setting names).
@@ -207,7 +207,7 @@ class RunSpec:
             out["files_sha256"] = list(self.files.digest)  # stop rule they are built with are in the options
         model = parse_travel_times(self.options.travel_times)
         if model.kind == "online":  # its full settings, not only those given: a default may change
-            out["online"] = {k: getattr(model, k) for k in ONLINE_SETTINGS}
+            out["online"] = model.identity()
         times = times_files(self.options)
         if times:  # travel-time files by their content too
             out["times_sha256"] = [_times_digest(path) for path in times]

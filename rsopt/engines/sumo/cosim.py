@@ -79,6 +79,8 @@ from rsopt.engines.sumo.steps import run_steps
 
 #: Consecutive steps a dispatch whose stops SUMO could not all place is tried again.
 MAX_RETRIES = 60
+#: Below this speed (m/s) a taxi stands still: SUMO's own threshold for a vehicle's waiting time.
+STOPPED_MPS = 0.1
 
 
 class CoSimulation:
@@ -121,6 +123,12 @@ class CoSimulation:
         self.tt_edge = [-1] * n
         self.tt_enter = [math.nan] * n
         self.tt_clean = [False] * n
+        # ... and, for the turn it takes (``online`` with ``turn_waits``): the seconds it stood still on the edge
+        # (waiting for the junction ahead) and when it drove onto the junction's internal lanes.
+        self.tt_stood = [0.0] * n
+        self.tt_junction = [math.nan] * n
+        self.learn_turns = travel.online is not None and travel.spec.turn_waits and sn.turns
+        self.out_turns: list[list[int]] | None = None  # the turns out of each road (SUMO's router weights)
         self.weights_key: object = None
         self.route_checks = self.route_differs = 0
         self.teleports = 0
@@ -229,22 +237,35 @@ class CoSimulation:
         """Report taxi ``j``'s traversal of its edge when it drives onto the next normal edge.
 
         The junction's internal lanes count with the edge before them (an edge's time runs from entering
-        it to entering the next), so the planning tables see the junction delays.
+        it to entering the next), so the planning tables see the junction delays. For ``online`` with
+        ``turn_waits`` the engine also says which turn it was and how long the junction took: the seconds the
+        taxi stood still on the edge (a queue before a junction waits for the junction) and its time on
+        the internal lanes.
         """
         if not road or road.startswith(":"):
             if not road:
                 self.tt_clean[j] = False  # off the lane, at a stop
+            elif not math.isfinite(self.tt_junction[j]):
+                self.tt_junction[j] = t
             return
         e = self.edge_index.get(road, -1)
         if e == self.tt_edge[j]:
             if not self.sent[j]:
                 self.tt_clean[j] = False  # idle: SUMO may stop it anywhere
+            elif self.learn_turns and float(self.sim.vehicle.getSpeed(f"t{j}")) < STOPPED_MPS:
+                self.tt_stood[j] += self.settings.step_s
             return
         if self.tt_edge[j] >= 0 and self.tt_clean[j] and math.isfinite(self.tt_enter[j]):
-            self.travel.traversed(j, self.tt_edge[j], self.tt_enter[j], t)
+            turn, junction = -1, 0.0
+            if self.learn_turns and e >= 0:
+                turn = self.edge_index.get(f"{self.net.edge_ids[self.tt_edge[j]]}->{road}", -1)
+                crossed = self.tt_junction[j] if math.isfinite(self.tt_junction[j]) else t
+                junction = t - crossed + self.tt_stood[j]
+            self.travel.traversed(j, self.tt_edge[j], self.tt_enter[j], t, turn, junction)
         first = self.tt_edge[j] < 0 and not math.isfinite(self.tt_enter[j])  # the depart edge: entered mid-way
         self.tt_edge[j], self.tt_enter[j] = e, (math.nan if first else t)
         self.tt_clean[j] = e >= 0 and bool(self.sent[j])
+        self.tt_stood[j], self.tt_junction[j] = 0.0, math.nan
 
     def _leaves(self, t: float) -> list[Event]:
         """γ of the vehicles due: at the leave time when empty, else at the last drop-off (as built-in).
@@ -537,7 +558,21 @@ class CoSimulation:
         times = self.travel.times_at(t)
         for e, eid in enumerate(self.net.edge_ids):
             if "->" not in eid:
-                self.sim.edge.adaptTraveltime(eid, float(times[e]))
+                self.sim.edge.adaptTraveltime(eid, float(times[e]) + self._turn_wait(e, times))
+
+    def _turn_wait(self, e: int, times: np.ndarray) -> float:
+        """What SUMO's router, which weighs roads and not turns, adds to road ``e`` for its junction:
+        the mean time of the turns out of it when ``online`` learns turns (else nothing: the road's
+        time holds its junction)."""
+        if not self.learn_turns:
+            return 0.0
+        if self.out_turns is None:
+            starts: dict[int, list[int]] = {}
+            for c in np.flatnonzero(self.travel.turn_edges):
+                starts.setdefault(int(self.net.edge_from[c]), []).append(int(c))
+            self.out_turns = [starts.get(int(self.net.edge_to[r]), []) for r in range(self.net.n_edges)]
+        out = self.out_turns[e]
+        return float(np.mean(times[out])) if out else 0.0
 
     # -------------------------------------------------------------------------------- loop
     def observe(self, t: float, present: set[str]) -> int:
