@@ -169,10 +169,13 @@ def test_online_learns_a_turns_wait_apart_from_its_road() -> None:
             assert times[ab] == pytest.approx(1.0 + (k * w_a + 24.0) / (k + 1))
             w_b = (k * delta + 4.0) / (k + 1)
             assert times[ba] == pytest.approx(1.0 + (k * w_b + 4.0) / (k + 1))
+            # SUMO's router weighs roads only: a road with the mean of its turns (a has one, a->b).
+            assert m.road_times_at(150.0)[a] == pytest.approx(times[a] + times[ab])
         else:
             rho = 60.0 / 20.0
             assert times[a] == pytest.approx((k * rho * 10.0 + 40.0) / (k + 1))
             assert times[ab] == pytest.approx(1.0) and times[ba] == pytest.approx(1.0)
+            np.testing.assert_array_equal(m.road_times_at(150.0), times)
         # The traversal table keeps the whole, road and junction (what rsopt calibrate measures).
         assert m.traversal_table()["leave_s"].tolist() == [40.0, 60.0]
 

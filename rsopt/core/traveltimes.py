@@ -432,6 +432,18 @@ class TravelModel:
         self.network_at(t)
         return self._scale * self.free
 
+    def road_times_at(self, t: float) -> np.ndarray:
+        """Seconds per road for a router that weighs roads and not turns (SUMO's): a road's own and, when
+        ``online`` learns the junction waits per turn, the mean of the turns out of it."""
+        times = self.times_at(t)
+        if self.online is None or not self.spec.turn_waits:
+            return times
+        turn = self.approach >= 0
+        roads = self.approach[turn]
+        n = np.bincount(roads, minlength=len(times))
+        wait = np.bincount(roads, weights=times[turn], minlength=len(times)) / np.maximum(n, 1)
+        return np.where(turn, times, times + wait)
+
     def traversed(self, vehicle: int, edge: int, t_in: float, t_out: float, turn: int = -1,
                   junction_s: float = 0.0) -> None:
         """A vehicle drove the whole of ``edge`` from ``t_in`` to ``t_out`` without stopping.

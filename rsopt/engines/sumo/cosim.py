@@ -128,7 +128,6 @@ class CoSimulation:
         self.tt_stood = [0.0] * n
         self.tt_junction = [math.nan] * n
         self.learn_turns = travel.online is not None and travel.spec.turn_waits and sn.turns
-        self.out_turns: list[list[int]] | None = None  # the turns out of each road (SUMO's router weights)
         self.weights_key: object = None
         self.route_checks = self.route_differs = 0
         self.teleports = 0
@@ -555,24 +554,10 @@ class CoSimulation:
         if pnet is self.weights_key:
             return
         self.weights_key = pnet
-        times = self.travel.times_at(t)
+        times = self.travel.road_times_at(t)
         for e, eid in enumerate(self.net.edge_ids):
             if "->" not in eid:
-                self.sim.edge.adaptTraveltime(eid, float(times[e]) + self._turn_wait(e, times))
-
-    def _turn_wait(self, e: int, times: np.ndarray) -> float:
-        """What SUMO's router, which weighs roads and not turns, adds to road ``e`` for its junction:
-        the mean time of the turns out of it when ``online`` learns turns (else nothing: the road's
-        time holds its junction)."""
-        if not self.learn_turns:
-            return 0.0
-        if self.out_turns is None:
-            starts: dict[int, list[int]] = {}
-            for c in np.flatnonzero(self.travel.turn_edges):
-                starts.setdefault(int(self.net.edge_from[c]), []).append(int(c))
-            self.out_turns = [starts.get(int(self.net.edge_to[r]), []) for r in range(self.net.n_edges)]
-        out = self.out_turns[e]
-        return float(np.mean(times[out])) if out else 0.0
+                self.sim.edge.adaptTraveltime(eid, float(times[e]))
 
     # -------------------------------------------------------------------------------- loop
     def observe(self, t: float, present: set[str]) -> int:
