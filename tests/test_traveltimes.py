@@ -141,22 +141,26 @@ def test_routes_on_the_model_are_fastest_paths_in_road_meters(tmp_path: Path) ->
 
 
 def _turn_network() -> RoadNetwork:
-    """Two roads a, b and the two turns between them, as SUMO's connection-aware network is built."""
-    nodes = ["a/0", "a/1", "b/0", "b/1"]
-    xy = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 10.0], [0.0, 10.0]])
-    rows = [("a", 0, 1, 100.0, 10.0), ("b", 2, 3, 100.0, 10.0), ("a->b", 1, 2, 10.0, 10.0),
-            ("b->a", 3, 0, 10.0, 10.0)]
+    """Three roads a, b, c and the turns a->b, b->a, a->c, c->a, as SUMO's connection-aware network is
+    built: every road has a head and a tail of its own, every turn joins a head to a tail."""
+    nodes = ["a/0", "a/1", "b/0", "b/1", "c/0", "c/1"]
+    xy = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 10.0], [0.0, 10.0], [100.0, -10.0], [0.0, -10.0]])
+    rows = [("a", 0, 1, 100.0, 10.0), ("b", 2, 3, 100.0, 10.0), ("c", 4, 5, 100.0, 10.0),
+            ("a->b", 1, 2, 10.0, 10.0), ("b->a", 3, 0, 10.0, 10.0), ("a->c", 1, 4, 10.0, 10.0),
+            ("c->a", 5, 0, 10.0, 10.0)]
     return build_network("turns", nodes, xy, rows)
 
 
 def test_online_learns_a_turns_wait_apart_from_its_road() -> None:
-    """With turn_waits the wait before a junction goes to the turn, shrunk toward its road's mean wait,
-    and the road keeps its driving time; without, the road takes both and the turn keeps its prior."""
+    """With turn_waits the wait before a junction goes to the turn, shrunk toward its road's mean wait
+    and that toward the network's; the road keeps its driving time. Without, the road takes both and
+    the turns keep their prior."""
     net = _turn_network()
-    a, b, ab, ba = (net.edge_ids.index(e) for e in ("a", "b", "a->b", "b->a"))
+    a, b, c, ab, ba, ac, ca = (net.edge_ids.index(e) for e in ("a", "b", "c", "a->b", "b->a", "a->c", "c->a"))
     turn_edges = np.array(["->" in e for e in net.edge_ids])
     for waits in (True, False):
         m = TravelModel(TravelTimeSpec("online", turn_waits=waits, refresh_s=100.0), net, [10.0], turn_edges)
+        assert m.turn_between == {(a, b): ab, (b, a): ba, (a, c): ac, (c, a): ca}
         m.traversed(0, a, 0.0, 40.0, ab, 25.0)   # a in 15 s, then 25 s at the junction (prior a->b 1 s)
         m.traversed(0, b, 40.0, 60.0, ba, 5.0)   # b in 15 s, then 5 s
         times = m.times_at(150.0)
@@ -164,20 +168,34 @@ def test_online_learns_a_turns_wait_apart_from_its_road() -> None:
         if waits:
             rho = 30.0 / 20.0  # the roads' level: 15 + 15 observed s over 10 + 10 prior s
             assert times[a] == pytest.approx((k * rho * 10.0 + 15.0) / (k + 1))
-            delta = (24.0 + 4.0) / 2  # the turns' mean excess over their 1 s prior
+            assert times[c] == pytest.approx(rho * 10.0)  # nobody drove c: the roads' level
+            delta = (24.0 + 4.0) / 2  # the mean excess per crossing over the turns' 1 s prior
             w_a = (k * delta + 24.0) / (k + 1)  # a's mean wait, then a->b's own
             assert times[ab] == pytest.approx(1.0 + (k * w_a + 24.0) / (k + 1))
+            assert times[ac] == pytest.approx(1.0 + w_a)  # never taken: its road's wait
             w_b = (k * delta + 4.0) / (k + 1)
             assert times[ba] == pytest.approx(1.0 + (k * w_b + 4.0) / (k + 1))
-            # SUMO's router weighs roads only: a road with the mean of its turns (a has one, a->b).
-            assert m.road_times_at(150.0)[a] == pytest.approx(times[a] + times[ab])
+            assert times[ca] == pytest.approx(1.0 + delta)  # a road no turn was taken from: the network's
+            # SUMO's router weighs roads only: a road with the mean of its turns.
+            assert m.road_times_at(150.0)[a] == pytest.approx(times[a] + (times[ab] + times[ac]) / 2)
+            # A taxi on the junction's internal lane has the wait behind it: the lane's prior time is left.
+            assert m.distance(150.0, Point(-1, ab, 0.0), Point(-1, b, 0.0)) / 10.0 == pytest.approx(1.0)
+            assert m.distance(150.0, Point(-1, ab, 5.0), Point(-1, b, 0.0)) / 10.0 == pytest.approx(0.5)
+            assert m.distance(150.0, Point(-1, a, 50.0), Point(-1, b, 0.0)) / 10.0 == \
+                pytest.approx(times[a] / 2 + times[ab])
+            assert m.to_road(ab, m.to_planning(Point(-1, ab, 5.0)).offset) == pytest.approx(5.0)
         else:
             rho = 60.0 / 20.0
             assert times[a] == pytest.approx((k * rho * 10.0 + 40.0) / (k + 1))
-            assert times[ab] == pytest.approx(1.0) and times[ba] == pytest.approx(1.0)
+            assert all(times[t] == pytest.approx(1.0) for t in (ab, ba, ac, ca))
             np.testing.assert_array_equal(m.road_times_at(150.0), times)
+        # A traversal the engine could not give its one turn (it drove past a road too short to see
+        # within a step) is kept in the table but not learned when turns are.
+        window = len(m.online.window)  # type: ignore[union-attr]
+        m.traversed(0, a, 60.0, 90.0)
+        assert len(m.online.window) == window + (0 if waits else 1)  # type: ignore[union-attr]
         # The traversal table keeps the whole, road and junction (what rsopt calibrate measures).
-        assert m.traversal_table()["leave_s"].tolist() == [40.0, 60.0]
+        assert m.traversal_table()["leave_s"].tolist() == [40.0, 60.0, 90.0]
 
 
 # ------------------------------------------------------------------------------------------ engines
@@ -329,9 +347,11 @@ def test_an_online_runs_key_holds_every_setting_of_the_model() -> None:
                                          "turn_waits": True}
     old = replace(spec, options=RunOptions(travel_times="online:window_s=1800"))
     assert old.identity()["online"]["window_s"] == 1800.0 and old.key != spec.key
-    # Without turn waits (as every online run before the setting): the settings the records hold.
+    # Without turn waits (the estimator of every online run before the setting) the resolved settings
+    # are those such a record holds; the key differs all the same, since it holds the model's text too.
     flat = replace(spec, options=RunOptions(travel_times="online:turn_waits=0"))
     assert flat.identity()["online"] == {"refresh_s": 300.0, "prior_weight": 2.0, "window_s": 3600.0}
+    assert flat.key != spec.key
     assert "online" not in replace(spec, options=RunOptions()).identity()  # free: keys as before
 
 

@@ -46,7 +46,8 @@ from rsopt.core.network import Point, RoadNetwork
 
 #: The model names of ``--travel-times``.
 KINDS = ("free", "file", "online")
-#: The settings of ``online`` besides its prior (:class:`TravelTimeSpec` fields of the same names).
+#: The numeric settings of ``online`` (:class:`TravelTimeSpec` fields of the same names); besides them
+#: ``online`` takes ``turn_waits=0|1`` and ``prior=PATH``.
 ONLINE_SETTINGS = ("refresh_s", "prior_weight", "window_s")
 #: Columns of a travel-time CSV.
 TIME_COLUMNS = ("edge", "from_s", "to_s", "time_s")
@@ -95,8 +96,8 @@ class TravelTimeSpec:
     def identity(self) -> dict[str, float | bool]:
         """``online``'s settings as resolved, defaults too (a run's key holds them: a default may change).
 
-        ``turn_waits`` is there when on: a record made before the setting existed learned without turns, and its
-        key stays what it was.
+        ``turn_waits`` is there when on, so that the settings an ``online`` record made before the
+        setting holds (it learned without turn waits) read as what they were: off.
         """
         out: dict[str, float | bool] = {k: getattr(self, k) for k in ONLINE_SETTINGS}
         if self.turn_waits:
@@ -369,19 +370,31 @@ class OnlineEstimate:
 
 
 # ------------------------------------------------------------------------------------------ the model
-def _approaches(network: RoadNetwork, turn_edges: np.ndarray) -> np.ndarray:
-    """For each turn edge the road it leaves (the one road into its tail), -1 for the roads."""
-    out = np.full(network.n_edges, -1, dtype=np.int64)
+def _turns(network: RoadNetwork, turn_edges: np.ndarray) -> tuple[np.ndarray, dict[tuple[int, int], int]]:
+    """For each turn edge the road it leaves (-1 for the roads), and the turn from road to road.
+
+    In a turn-expanded network a road's head and tail are its own nodes: one road ends where a turn
+    starts, one begins where it ends. Raises ``ValueError`` for a network that is not one.
+    """
+    approach = np.full(network.n_edges, -1, dtype=np.int64)
+    between: dict[tuple[int, int], int] = {}
     if not turn_edges.any():
-        return out
-    into: dict[int, int] = {}
+        return approach, between
+    ends: dict[int, int] = {}
+    starts: dict[int, int] = {}
     for e in np.flatnonzero(~turn_edges):
-        into[int(network.edge_to[e])] = int(e)
+        for node, at in ((int(network.edge_to[e]), ends), (int(network.edge_from[e]), starts)):
+            if node in at:
+                raise ValueError(f"network {network.name!r}: two roads meet at node {network.node_ids[node]!r} "
+                                 "(not a turn-expanded network)")
+            at[node] = int(e)
     for c in np.flatnonzero(turn_edges):
-        out[c] = into.get(int(network.edge_from[c]), -1)
-    if (out[turn_edges] < 0).any():
-        raise ValueError(f"network {network.name!r}: a turn edge leaves no road (not a turn-expanded network)")
-    return out
+        a, b = ends.get(int(network.edge_from[c]), -1), starts.get(int(network.edge_to[c]), -1)
+        if a < 0 or b < 0:
+            raise ValueError(f"network {network.name!r}: turn {network.edge_ids[c]!r} does not join two roads")
+        approach[c] = a
+        between[(a, b)] = int(c)
+    return approach, between
 
 
 class TravelModel:
@@ -398,7 +411,8 @@ class TravelModel:
         #: what the engine reports of a junction, :meth:`traversed`), else keeps their prior.
         self.turn_edges = (np.zeros(network.n_edges, dtype=bool) if turn_edges is None
                            else np.asarray(turn_edges, dtype=bool))
-        self.approach = _approaches(network, self.turn_edges)
+        #: The road each turn leaves (-1 for the roads), and the turn from road ``a`` to road ``b``.
+        self.approach, self.turn_between = _turns(network, self.turn_edges)
         speeds = [float(s) for s in speeds]
         self.v_ref = max(speeds) if speeds else 1.0
         self.free = free_times(network, self.v_ref)
@@ -407,7 +421,10 @@ class TravelModel:
         self.identity = spec.kind == "free"
         self._pnet = network
         self._key: object = None
+        # A road point at offset x is at head + x * scale on the planning network: the head of a learned
+        # turn is its wait, which a vehicle on the junction's internal lanes has behind it.
         self._scale = np.ones(network.n_edges)  # planning meters per road meter, by edge
+        self._head = np.zeros(network.n_edges)  # planning meters before the road's first meter
         self._pass_cache: dict[int, tuple[PassengerView, PassengerView]] = {}
         self.refreshes = 0
         self.refresh_wall_s = 0.0
@@ -430,7 +447,7 @@ class TravelModel:
     def times_at(self, t: float) -> np.ndarray:
         """The seconds per edge the methods plan with at ``t``."""
         self.network_at(t)
-        return self._scale * self.free
+        return self._scale * self.free + self._head / self.v_ref
 
     def road_times_at(self, t: float) -> np.ndarray:
         """Seconds per road for a router that weighs roads and not turns (SUMO's): a road's own and, when
@@ -461,6 +478,8 @@ class TravelModel:
         self._leave.append(t_out)
         if self.online is None:
             return
+        if self.spec.turn_waits and turn < 0 and self.turn_between:
+            return  # the vehicle drove on past a road too short to see within a step: no one turn to learn
         split = self.spec.turn_waits and turn >= 0 and 0.0 <= junction_s < t_out - t_in
         t_mid = t_out - junction_s if split else t_out
         self.online.add(edge, t_in, t_mid, float(self.prior_at(t_in)[edge]))
@@ -488,7 +507,9 @@ class TravelModel:
             lengths = times * self.v_ref
             self._pnet = replace(self.net, name=f"{self.net.name} ({self.spec.kind} times)", edge_length=lengths,
                                  edge_shapes=None)
-            self._scale = lengths / np.asarray(self.net.edge_length)
+            if self.online is not None and self.spec.turn_waits and self.turn_between:
+                self._head = np.where(self.turn_edges, np.maximum(times - prior, 0.0) * self.v_ref, 0.0)
+            self._scale = (lengths - self._head) / np.asarray(self.net.edge_length)
             self._pass_cache.clear()
             self._key = key
             self.refreshes += 1
@@ -496,10 +517,11 @@ class TravelModel:
         return self._pnet
 
     def to_planning(self, p: Point) -> Point:
-        """``p`` on the planning network (an interior point's offset scaled with its edge)."""
+        """``p`` on the planning network (an interior point's offset scaled with its edge, past a learned
+        turn's wait)."""
         if self.identity or p.edge < 0:
             return p
-        return Point(-1, p.edge, p.offset * float(self._scale[p.edge]))
+        return Point(-1, p.edge, float(self._head[p.edge]) + p.offset * float(self._scale[p.edge]))
 
     def to_road(self, e: int, x: float) -> float:
         """A planning offset on edge ``e`` back in road meters (its ends exactly)."""
@@ -510,7 +532,7 @@ class TravelModel:
         full = float(self._pnet.edge_length[e])
         if x >= full - _SNAP:
             return float(self.net.edge_length[e])
-        return min(x / float(self._scale[e]), float(self.net.edge_length[e]))
+        return min(max(x - float(self._head[e]), 0.0) / float(self._scale[e]), float(self.net.edge_length[e]))
 
     def route(self, t: float, x: Point, y: Point) -> list[tuple[int, float, float]]:
         """The fastest route from ``x`` to ``y`` under the model at ``t``, in road meters."""

@@ -257,7 +257,7 @@ class CoSimulation:
         if self.tt_edge[j] >= 0 and self.tt_clean[j] and math.isfinite(self.tt_enter[j]):
             turn, junction = -1, 0.0
             if self.learn_turns and e >= 0:
-                turn = self.edge_index.get(f"{self.net.edge_ids[self.tt_edge[j]]}->{road}", -1)
+                turn = self.travel.turn_between.get((self.tt_edge[j], e), -1)
                 crossed = self.tt_junction[j] if math.isfinite(self.tt_junction[j]) else t
                 junction = t - crossed + self.tt_stood[j]
             self.travel.traversed(j, self.tt_edge[j], self.tt_enter[j], t, turn, junction)
@@ -538,7 +538,10 @@ class CoSimulation:
         if not planned:
             return
         tid = f"t{j}"
-        route = list(self.sim.vehicle.getRoute(tid))[max(int(self.sim.vehicle.getRouteIndex(tid)), 0):]
+        at = max(int(self.sim.vehicle.getRouteIndex(tid)), 0)
+        if self.sim.vehicle.getRoadID(tid).startswith(":"):
+            at += 1  # on a junction SUMO's index still names the road behind; the plan starts past it
+        route = list(self.sim.vehicle.getRoute(tid))[at:]
         self.route_checks += 1
         if route[:len(planned)] != planned:
             self.route_differs += 1

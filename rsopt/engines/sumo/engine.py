@@ -106,7 +106,7 @@ def _run(
                                   cmd, folder)
         else:
             cmd = sumo_command(sn, routes, folder, settings, seed=seed, end_s=limit + 10)
-            # Connection edges (turns): reported with the edge before them, or learned apart (online, turns=1).
+            # Connection edges (turns): reported with the edge before them, or learned apart (online, turn_waits=1).
             connection = np.array(["->" in eid for eid in sn.network.edge_ids], dtype=bool)
             travel = TravelModel.for_run(opts.travel_times, sn.network, fleet2.speed, connection)
             with captured_stderr(folder / "sumo-stderr.log"):
