@@ -301,20 +301,29 @@ def test_the_calibration_the_docs_describe_is_the_committed_file() -> None:
     assert f"{len(seen)} observed rows of {len(table)} in {table['from_s'].nunique()} bins of 900 s" in text
 
 
+def _route_counts(folder: str) -> tuple[int, int]:
+    """Dispatched routes that differ from the planned ones, and the dispatches checked, over a sweep's records."""
+    checks = differs = 0
+    for path in sorted((Path(__file__).resolve().parents[1] / "docs" / "records" / folder / "runs").glob("*.json")):
+        travel = (json.loads(path.read_text())["summary"] or {}).get("travel") or {}
+        checks += travel.get("route_checks", 0)
+        differs += travel.get("route_differs", 0)
+    assert checks > 0
+    return differs, checks
+
+
 def test_the_route_counts_the_docs_give_are_the_records() -> None:
-    """docs/traveltimes.md's dispatched routes that differ from the planned ones, recounted from the records."""
+    """The docs' dispatched routes that differ from the planned ones, recounted from the records."""
     root = Path(__file__).resolve().parents[1]
     text = " ".join((root / "docs" / "traveltimes.md").read_text().split())
     for folder, model in (("tt-sumo-free", "`free`"), ("tt-sumo-online", "`online`"),
                           ("tt-sumo-file", "the calibrated file")):
-        checks = differs = 0
-        for path in sorted((root / "docs" / "records" / folder / "runs").glob("*.json")):
-            travel = (json.loads(path.read_text())["summary"] or {}).get("travel") or {}
-            checks += travel.get("route_checks", 0)
-            differs += travel.get("route_differs", 0)
-        assert checks > 0
+        differs, checks = _route_counts(folder)
         assert f"{differs} of {checks} dispatched routes ({differs / checks:.0%}) differed under {model}" in text \
             or f"{differs} of {checks} ({differs / checks:.0%}) under {model}" in text
+    sumo = " ".join((root / "docs" / "sumo.md").read_text().split())
+    (d1, c1), (d0, c0) = _route_counts("tt-sumo-online"), _route_counts("tt-sumo-online-flat")
+    assert f"({d1} of {c1} dispatches against {d0} of {c0} without" in sumo
 
 
 @pytest.mark.parametrize("flags", [["--travel-times", "file:{bad}"], ["--engine-option", "move_times={bad}"],
