@@ -467,7 +467,7 @@ def test_connection_network_respects_a_deleted_turn(tmp_path: Path) -> None:
     """Without the turn, the connection-aware distance goes round the block; the junction graph does not."""
     from rsopt.engines.sumo.netfile import connection_network
 
-    cn, via = connection_network(_restricted_grid(tmp_path), name="restricted")
+    cn, via, _ = connection_network(_restricted_grid(tmp_path), name="restricted")
     a, b = cn.edge_point(cn.edge_index("1to5"), 75.0), cn.edge_point(cn.edge_index("5to6"), 75.0)
     ja, jb = GRID.edge_point(GRID.edge_index("1to5"), 75.0), GRID.edge_point(GRID.edge_index("5to6"), 75.0)
     assert GRID.distance(ja, jb) == pytest.approx(150.0)
@@ -490,8 +490,11 @@ def test_midtown_connection_scc_is_473_edges() -> None:
     from instances.registry import MIDTOWN_NET, _data
     from rsopt.engines.sumo.netfile import connection_network
 
-    cn, _ = connection_network(_data(MIDTOWN_NET), name="midtown")
+    cn, via, after = connection_network(_data(MIDTOWN_NET), name="midtown")
     assert sum("->" not in e for e in cn.edge_ids) == 473
+    # Turns split at an internal junction: their later lanes name the turn and the lane before them.
+    assert after and not set(after) & set(via)
+    assert all(c in cn.edge_ids and c in via.values() and before > 0 for c, before in after.values())
 
 
 def test_gui_command_uses_sumo_gui(tmp_path: Path) -> None:

@@ -463,7 +463,8 @@ class TravelModel:
 
     def traversed(self, vehicle: int, edge: int, t_in: float, t_out: float, turn: int = -1,
                   junction_s: float = 0.0) -> None:
-        """A vehicle drove the whole of ``edge`` from ``t_in`` to ``t_out`` without stopping.
+        """A vehicle drove the whole of ``edge`` from ``t_in`` to ``t_out`` without a stop of its own (a
+        pickup, a drop-off, an idle stop; standing in traffic or at a light is part of the time).
 
         An engine that knows the turn the vehicle took at the end (the connection edge ``turn``) says
         how much of the time was the junction's: the wait before it and its crossing (``junction_s``).
@@ -478,9 +479,9 @@ class TravelModel:
         self._leave.append(t_out)
         if self.online is None:
             return
-        if self.spec.turn_waits and turn < 0 and self.turn_between:
-            return  # the vehicle drove on past a road too short to see within a step: no one turn to learn
-        split = self.spec.turn_waits and turn >= 0 and 0.0 <= junction_s < t_out - t_in
+        split = self.spec.turn_waits and bool(self.turn_between)
+        if split and not (turn >= 0 and 0.0 <= junction_s < t_out - t_in):
+            return  # no one turn to learn (it drove on past a road too short to see within a step)
         t_mid = t_out - junction_s if split else t_out
         self.online.add(edge, t_in, t_mid, float(self.prior_at(t_in)[edge]))
         if split:

@@ -81,6 +81,9 @@ from rsopt.engines.sumo.steps import run_steps
 MAX_RETRIES = 60
 #: Below this speed (m/s) a taxi stands still: SUMO's own threshold for a vehicle's waiting time.
 STOPPED_MPS = 0.1
+#: The least offset (m) of a taxi on a junction's internal lane under learned turn waits: at 0 it would
+#: be the junction node before the turn, with the wait it has behind it still ahead.
+ON_JUNCTION_M = 1e-3
 
 
 class CoSimulation:
@@ -164,11 +167,19 @@ class CoSimulation:
             at = float(v.getLanePosition(tid)) / self.sn.scale.get(e, 1.0)
             return self.net.edge_point(e, min(max(at, 0.0), length))
         if self.sn.turns:
-            c = self.sn.via.get(v.getLaneID(tid))
+            lane = v.getLaneID(tid)
+            c, before = self.sn.via.get(lane), 0.0
+            if c is None and self.learn_turns:
+                # A later lane of a turn split at an internal junction. Only with learned turn waits,
+                # whose wait such a taxi has behind it (before them the end of the road behind stood in).
+                c, before = self.sn.via_after.get(lane, (None, 0.0))
             if c is not None:
                 ci = self.edge_index[c]
                 length = float(self.net.edge_length[ci])
-                return self.net.edge_point(ci, min(max(float(v.getLanePosition(tid)), 0.0), length))
+                at = min(max(before + float(v.getLanePosition(tid)), 0.0), length)
+                if self.learn_turns:
+                    at = max(at, ON_JUNCTION_M)  # on the edge, not at the junction before the wait
+                return self.net.edge_point(ci, at)
         if self.last_edge[j] >= 0:
             return node_point(self.sn.head_node(self.last_edge[j]))
         return self.pos[j]

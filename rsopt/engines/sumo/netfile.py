@@ -12,6 +12,7 @@ from __future__ import annotations
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -211,7 +212,7 @@ def load_network(path: str | Path, *, name: str | None = None) -> RoadNetwork:
 
 def connection_network(
     path: str | Path, *, name: str, vclass: str = "passenger", min_connection_m: float = 0.1
-) -> tuple[RoadNetwork, dict[str, str]]:
+) -> tuple[RoadNetwork, dict[str, str], dict[str, tuple[str, float]]]:
     """A turn-expanded network that respects SUMO's lane-to-lane connections (turn restrictions).
 
     Every SUMO edge ``e`` becomes an edge from a node ``e/0`` (its tail) to a node ``e/1`` (its head);
@@ -223,8 +224,10 @@ def connection_network(
     Returns
     -------
     tuple
-        The network (largest strongly connected component), and a map from SUMO internal lane id to
-        the connection edge it drives (for positions on junctions).
+        The network (largest strongly connected component), a map from SUMO internal lane id to
+        the connection edge it drives (for positions on junctions), and, for the internal lanes that
+        follow another one (a turn split at an internal junction), their connection edge and the
+        meters of internal lane before them.
     """
     path = Path(path)
     import sumolib
@@ -276,6 +279,7 @@ def connection_network(
                     via_of[key] = (length, speed, [via] + (old[2] if old else []))
                 elif via:
                     old[2].append(via)
+    after: dict[str, tuple[str, float]] = {}
     via_map: dict[str, str] = {}
     for (a_id, b_id), (length, speed, vias) in sorted(via_of.items()):
         cid = f"{a_id}->{b_id}"
@@ -285,6 +289,7 @@ def connection_network(
         for v in vias:
             if v:
                 via_map[v] = cid
+                _follow(net, v, cid, after)
     if not rows:
         raise InputError(f"network file {str(path)!r}: no edge open to {vclass}")
     try:
@@ -293,7 +298,22 @@ def connection_network(
     except InputError as exc:
         raise InputError(f"network file {str(path)!r}: {exc}") from None
     kept = set(cnet.edge_ids)
-    return cnet, {v: c for v, c in via_map.items() if c in kept}
+    return (cnet, {v: c for v, c in via_map.items() if c in kept},
+            {v: hit for v, hit in after.items() if hit[0] in kept and v not in via_map})
+
+
+def _follow(net: Any, first: str, cid: str, out: dict[str, tuple[str, float]]) -> None:
+    """The internal lanes after ``first`` on its way to the next road, with the meters before each
+    (``net``: sumolib's network, read with its internal edges)."""
+    lane, before, seen = net.getLane(first), 0.0, {first}
+    while True:
+        before += float(lane.getLength())
+        nxt = [c.getViaLaneID() for c in lane.getOutgoing() if c.getViaLaneID()]
+        if len(nxt) != 1 or nxt[0] in seen:
+            return
+        seen.add(nxt[0])
+        out.setdefault(nxt[0], (cid, before))
+        lane = net.getLane(nxt[0])
 
 
 def edge_lengths(path: str | Path) -> dict[str, float]:

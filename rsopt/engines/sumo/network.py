@@ -35,6 +35,9 @@ class SumoNetwork:
     #: SUMO's length over the planning network's, per edge index, where they differ (junction-level
     #: plans on a cut file: netconvert's cut recomputes junction shapes).
     scale: Mapping[int, float] = field(default_factory=dict)
+    #: Internal lanes after the first of a turn (split at an internal junction): the connection edge
+    #: and the meters of internal lane before them (turns only).
+    via_after: Mapping[str, tuple[str, float]] = field(default_factory=dict)
 
     def sumo_place(self, p: Point) -> tuple[str, float]:
         """The SUMO edge and position of a point (a junction: the end of an edge into it)."""
@@ -92,8 +95,8 @@ def sumo_network(base: RoadNetwork, source: Path | None, folder: Path, *, turns:
         scale = {e: lengths[eid] / float(base.edge_length[e]) for e, eid in enumerate(base.edge_ids)
                  if eid in lengths and abs(lengths[eid] - float(base.edge_length[e])) > 1e-6}
         return SumoNetwork(net_file, base, False, {}, MappingProxyType(scale))
-    net, via = connection_network(net_file, name=base.name)
-    return SumoNetwork(net_file, net, True, via)
+    net, via, after = connection_network(net_file, name=base.name)
+    return SumoNetwork(net_file, net, True, via, via_after=after)
 
 
 class PointMap:
