@@ -22,8 +22,9 @@ from rsopt.engines.base import RunOptions
 from rsopt.experiment import executors
 from rsopt.experiment.executors import execute
 from rsopt.experiment.report import paired_ratios, report_stats, t_interval
+from rsopt.experiment.runner import package_versions
 from rsopt.experiment.spec import Experiment, RunSpec, parse_floats, parse_seeds
-from rsopt.experiment.store import WALL_COLUMNS, SweepStore
+from rsopt.experiment.store import SUMO_PACKAGES, WALL_COLUMNS, SweepStore
 from rsopt.experiment.sweep import sweep
 from rsopt.experiment.toml import load_experiment
 
@@ -419,3 +420,20 @@ def test_key_follows_the_resolved_parameters_not_the_label() -> None:
     assert renamed.key == spec.key and renamed.variant.label == "my-rhc"
     other_preset = dataclasses.replace(v, parameters={**v.parameters, "mu": 0.1})
     assert RunSpec("grid-11", other_preset, 1, 0.5, SMALL).key != spec.key
+
+
+def test_a_resume_under_another_sumo_release_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """SUMO runs made with one release are not resumed under another (it moves their outcomes): one line,
+    exit 2, the folder untouched; under the same release the check lets the resume go on."""
+    out = tmp_path / "out"
+    (out / "runs").mkdir(parents=True)
+    doc = json.dumps({"format": 3, "settings": {}, "versions": {"eclipse-sumo": "0.0.1", "sumolib": "0.0.1"},
+                      "runs": []})
+    (out / "sweep.json").write_text(doc)
+    (out / "runs" / "x.json").write_text("{}")
+    args = ["compare", "--instance", "nyc-10x10", "--methods", "gh", "--seeds", "1", "--resume", "--out", str(out)]
+    assert main([*args, "--engine", "sumo"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "made with eclipse-sumo 0.0.1" in err[0] and "--resume" in err[0]
+    assert (out / "sweep.json").read_text() == doc
+    SweepStore(out)._check_sumo_release({**package_versions(), **{p: "0.0.1" for p in SUMO_PACKAGES}})

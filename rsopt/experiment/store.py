@@ -20,6 +20,7 @@ from typing import Any
 
 import pandas as pd
 
+from rsopt.core.errors import InputError
 from rsopt.core.records import EndReason, StopRule
 from rsopt.engines.contract import short_note
 from rsopt.experiment.files import FolderLock, atomic_write, check_out, json_default, prepare_out
@@ -125,6 +126,10 @@ def _status(s: dict[str, Any], reason: EndReason, stop: StopRule) -> str:
     return "ok"
 
 
+#: The packages whose release moves a SUMO run's outcomes (``sweep.json``'s ``versions``).
+SUMO_PACKAGES = ("eclipse-sumo", "sumolib")
+
+
 class SweepStore:
     """The folder of a sweep: ``sweep.json``, one record per finished run, the tables and the report.
 
@@ -147,17 +152,38 @@ class SweepStore:
         check_out(self.out, kind="comparison", resume=resume, force=force)
 
     def prepare(self, specs: Sequence[RunSpec], settings: Mapping[str, Any], *, resume: bool, force: bool) -> None:
-        """Create the folder, take its lock (one sweep per folder), clear it for ``force``, write ``sweep.json``."""
+        """Create the folder, take its lock (one sweep per folder), clear it for ``force``, write ``sweep.json``.
+
+        A resume of SUMO runs under another SUMO release than the folder's records were made with is
+        refused: a release moves SUMO's outcomes, and the folder would mix two of them.
+        """
         self.check(resume=resume, force=force)
+        versions = package_versions()
+        if resume and not force and any(s.options.engine == "sumo" for s in specs):
+            self._check_sumo_release(versions)
         prepare_out(self.out)
         self._lock.acquire()
         self.runs.mkdir(exist_ok=True)
         if force and not resume:
             for p in self.runs.iterdir():
                 p.unlink()
-        doc = {"format": FORMAT, "settings": dict(settings), "versions": package_versions(),
+        doc = {"format": FORMAT, "settings": dict(settings), "versions": versions,
                "runs": [s.to_json() for s in specs]}
         atomic_write(self.out / "sweep.json", json.dumps(doc, indent=1, default=str) + "\n")
+
+    def _check_sumo_release(self, versions: Mapping[str, str]) -> None:
+        try:
+            before = json.loads((self.out / "sweep.json").read_text()).get("versions", {})
+        except (OSError, ValueError):
+            return  # no readable sweep.json: nothing says which release made the runs
+        if not (self.runs.is_dir() and any(self.runs.glob("*.json"))):
+            return
+        for name in SUMO_PACKAGES:
+            old, new = before.get(name), versions.get(name)
+            if old and new and old != new:
+                raise InputError(f"out {str(self.out)!r}: its runs were made with {name} {old} and this is {new}; a "
+                                 f"resume would mix two SUMO releases' outcomes (install {name}=={old}, or use "
+                                 "another --out)", param="out", mentions=("resume",))
 
     def release(self) -> None:
         """Give the folder's lock back (the process's end does it too)."""
