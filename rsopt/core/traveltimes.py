@@ -418,6 +418,8 @@ class TravelModel:
         self.free = free_times(network, self.v_ref)
         self.table: EdgeTimes | None = read_times(spec.path, network, self.free) if spec.path else None
         self.online = OnlineEstimate(spec) if spec.kind == "online" else None
+        #: ``online`` learns the junction waits per turn: ``turn_waits`` on a turn-expanded network.
+        self.learns_turns = self.online is not None and spec.turn_waits and bool(self.turn_between)
         self.identity = spec.kind == "free"
         self._pnet = network
         self._key: object = None
@@ -453,9 +455,9 @@ class TravelModel:
         """Seconds per road for a router that weighs roads and not turns (SUMO's): a road's own and, when
         ``online`` learns the junction waits per turn, the mean of the turns out of it."""
         times = self.times_at(t)
-        if self.online is None or not self.spec.turn_waits:
+        if not self.learns_turns:
             return times
-        turn = self.approach >= 0
+        turn = self.turn_edges
         roads = self.approach[turn]
         n = np.bincount(roads, minlength=len(times))
         wait = np.bincount(roads, weights=times[turn], minlength=len(times)) / np.maximum(n, 1)
@@ -479,7 +481,7 @@ class TravelModel:
         self._leave.append(t_out)
         if self.online is None:
             return
-        split = self.spec.turn_waits and bool(self.turn_between)
+        split = self.learns_turns
         if split and not (turn >= 0 and 0.0 <= junction_s < t_out - t_in):
             return  # no one turn to learn (it drove on past a road too short to see within a step)
         t_mid = t_out - junction_s if split else t_out
@@ -508,7 +510,7 @@ class TravelModel:
             lengths = times * self.v_ref
             self._pnet = replace(self.net, name=f"{self.net.name} ({self.spec.kind} times)", edge_length=lengths,
                                  edge_shapes=None)
-            if self.online is not None and self.spec.turn_waits and self.turn_between:
+            if self.learns_turns:
                 self._head = np.where(self.turn_edges, np.maximum(times - prior, 0.0) * self.v_ref, 0.0)
             self._scale = (lengths - self._head) / np.asarray(self.net.edge_length)
             self._pass_cache.clear()

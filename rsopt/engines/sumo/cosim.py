@@ -130,7 +130,6 @@ class CoSimulation:
         # (waiting for the junction ahead) and when it drove onto the junction's internal lanes.
         self.tt_stood = [0.0] * n
         self.tt_junction = [math.nan] * n
-        self.learn_turns = travel.online is not None and travel.spec.turn_waits and sn.turns
         self.weights_key: object = None
         self.route_checks = self.route_differs = 0
         self.teleports = 0
@@ -169,7 +168,7 @@ class CoSimulation:
         if self.sn.turns:
             lane = v.getLaneID(tid)
             c, before = self.sn.via.get(lane), 0.0
-            if c is None and self.learn_turns:
+            if c is None and self.travel.learns_turns:
                 # A later lane of a turn split at an internal junction. Only with learned turn waits,
                 # whose wait such a taxi has behind it (before them the end of the road behind stood in).
                 c, before = self.sn.via_after.get(lane, (None, 0.0))
@@ -177,7 +176,7 @@ class CoSimulation:
                 ci = self.edge_index[c]
                 length = float(self.net.edge_length[ci])
                 at = min(max(before + float(v.getLanePosition(tid)), 0.0), length)
-                if self.learn_turns:
+                if self.travel.learns_turns:
                     at = max(at, ON_JUNCTION_M)  # on the edge, not at the junction before the wait
                 return self.net.edge_point(ci, at)
         if self.last_edge[j] >= 0:
@@ -262,12 +261,12 @@ class CoSimulation:
         if e == self.tt_edge[j]:
             if not self.sent[j]:
                 self.tt_clean[j] = False  # idle: SUMO may stop it anywhere
-            elif self.learn_turns and float(self.sim.vehicle.getSpeed(f"t{j}")) < STOPPED_MPS:
+            elif self.travel.learns_turns and float(self.sim.vehicle.getSpeed(f"t{j}")) < STOPPED_MPS:
                 self.tt_stood[j] += self.settings.step_s
             return
         if self.tt_edge[j] >= 0 and self.tt_clean[j] and math.isfinite(self.tt_enter[j]):
             turn, junction = -1, 0.0
-            if self.learn_turns and e >= 0:
+            if self.travel.learns_turns and e >= 0:
                 turn = self.travel.turn_between.get((self.tt_edge[j], e), -1)
                 crossed = self.tt_junction[j] if math.isfinite(self.tt_junction[j]) else t
                 junction = t - crossed + self.tt_stood[j]
