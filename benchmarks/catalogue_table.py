@@ -1,6 +1,6 @@
 """The bad-input catalogue of ``docs/reliability.md`` as the code answers it now: one markdown row per case.
 
-Not a test (``tests/test_cli_catalogue.py`` and ``tests/test_probe.py`` are): it runs every case of
+Not a test (``tests/cli/test_cli_catalogue.py`` and ``tests/cli/test_probe.py`` are): it runs every case of
 their catalogues in a temporary folder and prints ``| case | command (abridged) | the one line |``,
 with the folder written ``DIR``, the shipped midtown network ``midtown.net.xml.gz``, and the ``--method
 gh --out DIR/out`` / ``--out DIR/cmp`` every case shares left out. Paste its output into the doc::
@@ -17,12 +17,11 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))  # the catalogues live with the tests that pin them
-
-from test_cli_catalogue import CATALOGUE, MIDTOWN, _argv  # noqa: E402
-from test_probe import PROBE, probe_inputs  # noqa: E402
+sys.path.insert(0, str(ROOT))  # the catalogues live with the tests that pin them (tests.support)
 
 from rsopt.cli import main  # noqa: E402
+from tests.support.catalogue import CATALOGUE, MIDTOWN, case_argv  # noqa: E402
+from tests.support.probe import PROBE, probe_inputs  # noqa: E402
 
 SHARED = (["--method", "gh", "--out", "{tmp}/out"], ["--out", "{tmp}/cmp"])
 
@@ -45,9 +44,9 @@ def main_table() -> int:
             files = probe_inputs(Path(tmp))
             err = io.StringIO()
             with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-                code = main(_argv(args, files))
+                code = main(case_argv(args, files))
             line = err.getvalue().strip().splitlines()[-1] if err.getvalue().strip() else f"(exit {code})"
-            command = " ".join(["rsopt", *_argv(_abridged(args), files)])
+            command = " ".join(["rsopt", *case_argv(_abridged(args), files)])
             text = f"| {name} | `{command}` | `{line}` |"
             print(text.replace(tmp, "DIR").replace(str(MIDTOWN), "midtown.net.xml.gz").replace("`", "'")
                   .replace("| '", "| `", 2).replace("' |", "` |"), flush=True)

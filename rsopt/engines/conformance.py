@@ -7,7 +7,7 @@ which a condition of the state holds, issues one decision that breaks one rule o
 engine must raise. Every bad decision is triggered by the state, never by an epoch number or a time
 the engine chooses, because engines observe events differently (the sumo engine at the end of each
 step, in its own order); and the messages name only vehicles, passengers and times that every engine
-sees alike, so one engine's message is the other's (``tests/test_contract.py``).
+sees alike, so one engine's message is the other's (``tests/engines/test_contract.py``).
 
 The scenarios are instance-like (:class:`~rsopt.core.instances.InstanceLike`, with ``sumo_net=None``:
 the sumo engine generates its network), so any engine of the registry runs them

@@ -3,7 +3,7 @@
 A policy answers an epoch with a :class:`~rsopt.core.model.Decision`; before an engine carries it out,
 :func:`validate_decision` checks it against the very :class:`~rsopt.core.model.StateView` the policy
 was given. Both engines call it, so a control that one engine refuses the other refuses too, with the
-same message (``tests/test_contract.py`` runs the same cases through both).
+same message (``tests/engines/test_contract.py`` runs the same cases through both).
 
 The rules:
 

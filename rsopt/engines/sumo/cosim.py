@@ -16,7 +16,7 @@ model event             what SUMO reports
 κ wake-up               the first step at or after the time the policy asked for
 ======================  ==========================================================================
 
-SUMO's re-dispatch rules (pinned in ``tests/test_sumo_engine.py``): a list that mentions every
+SUMO's re-dispatch rules (pinned in ``tests/engines/sumo/test_sumo_engine.py``): a list that mentions every
 current customer of a taxi (waiting ones twice, riders once) replaces its stops; a list that names
 none of them is *appended* to the old stops, one that names some but not all is refused, and a
 second taxi dispatched to a customer of another serves it too. A pickup taken away from a taxi is
