@@ -39,6 +39,23 @@ OPTION_FLAGS = {
 #: (per combination, with several), each compared within itself, in the order given.
 OPTION_GRID_KEYS = ("vehicles", "capacity", "rate_per_min", "max_wait_s", "max_delay_s")
 
+#: How the option lists make settings: ``grid``, every combination of their values; ``one-at-a-time``,
+#: a base point (the first value of every list) and, for each list, each of its other values with every
+#: other option at the base (a star around the base point, as fleet-size, capacity and maximum-wait
+#: tables are drawn: 1 + the sum of (length - 1) settings instead of the product of the lengths).
+OPTION_DESIGNS = ("grid", "one-at-a-time")
+
+
+def option_points(option_grid: Sequence[tuple[str, Sequence[Any]]], design: str = "grid") -> list[dict[str, Any]]:
+    """The settings the option lists make (:data:`OPTION_DESIGNS`), each a dict of the options it sets, base first."""
+    if design not in OPTION_DESIGNS:
+        raise InputError(f"design {design!r} is not one of: {', '.join(OPTION_DESIGNS)}", param="design")
+    names = [k for k, _ in option_grid]
+    if design == "grid":
+        return [dict(zip(names, combo, strict=True)) for combo in itertools.product(*(v for _, v in option_grid))]
+    base = {k: v[0] for k, v in option_grid}
+    return [base] + [{**base, k: x} for k, values in option_grid for x in values[1:]]
+
 
 #: The run options an ``[[instances]]`` table of an experiment file may set for its instance.
 INSTANCE_OPTIONS = ("vehicles", "capacity", "rate_per_min", "end_time_s", "deliveries", "warmup_s", "max_wait_s",
@@ -400,13 +417,14 @@ def check_baseline(baseline: str, variants: Sequence[str]) -> None:
 def build_specs(
     instances: Sequence[str | InstanceRef], variants: Sequence[Variant], seeds: Sequence[int],
     omegas: Sequence[float], options: RunOptions, option_grid: Sequence[tuple[str, Sequence[Any]]] = (),
+    design: str = "grid",
 ) -> list[RunSpec]:
     """Every combination, in a fixed order (instance, ω, variant, seed); a setting given twice is refused.
 
     A repeated instance, variant, seed or ω would enter the paired comparison twice and narrow its
     interval on no new evidence. A user's instance (:class:`InstanceRef`) runs with ``options`` and
-    its own settings; ``option_grid`` (``(name, values)`` pairs) makes one setting of every combination
-    of its values, after the instance (instance, grid point, ω, variant, seed).
+    its own settings; ``option_grid`` (``(name, values)`` pairs) makes one setting of every point of
+    ``design`` (:func:`option_points`), after the instance (instance, point, ω, variant, seed).
     """
     labels = [v.label for v in variants]
     names = [i.name if isinstance(i, InstanceRef) else i for i in instances]
@@ -420,8 +438,7 @@ def build_specs(
             raise InputError(f"{what} {dup[0]} is given twice")
         if dup:
             raise InputError(f"{what}s {', '.join(dup)} are given twice")
-    points = [dict(zip([k for k, _ in option_grid], combo, strict=True))
-              for combo in itertools.product(*(v for _, v in option_grid))]
+    points = option_points(option_grid, design)
     n = len(instances) * len(points) * len(omegas) * len(variants) * len(seeds)
     if n > MAX_RUNS:
         raise InputError(f"the sweep has {n:,} runs, more than {MAX_RUNS:,}: split it into smaller sweeps")
@@ -458,11 +475,14 @@ class Experiment:
     #: Run options given as lists (:data:`OPTION_GRID_KEYS`): ``(name, values)``; every combination
     #: replaces those fields of ``options``, one setting each.
     option_grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    #: How ``option_grid`` makes settings (:data:`OPTION_DESIGNS`).
+    option_design: str = "grid"
 
     def specs(self) -> list[RunSpec]:
         if self.explicit:
             return list(self.explicit)
-        return build_specs(self.instances, self.variants, self.seeds, self.omegas, self.options, self.option_grid)
+        return build_specs(self.instances, self.variants, self.seeds, self.omegas, self.options, self.option_grid,
+                           self.option_design)
 
     def settings(self) -> dict[str, Any]:
         instances = [i.to_json() if isinstance(i, InstanceRef) and i.user else str(getattr(i, "name", i))
@@ -470,4 +490,5 @@ class Experiment:
         return {"instances": instances, "variants": [v.label for v in self.variants],
                 "seeds": list(self.seeds), "omegas": list(self.omegas), "baseline": self.baseline,
                 "options": asdict(self.options), "run_timeout_s": self.run_timeout, "title": self.title,
-                **({"option_grid": {k: list(v) for k, v in self.option_grid}} if self.option_grid else {})}
+                **({"option_grid": {k: list(v) for k, v in self.option_grid}} if self.option_grid else {}),
+                **({"option_design": self.option_design} if self.option_design != "grid" else {})}

@@ -24,12 +24,14 @@ from rsopt.engines.base import RunOptions, load_engine, stop_rule
 from rsopt.experiment.spec import (
     INSTANCE_OPTIONS,
     MAX_RUNS,
+    OPTION_DESIGNS,
     OPTION_FLAGS,
     OPTION_GRID_KEYS,
     READING_KEYS,
     Experiment,
     InstanceRef,
     check_baseline,
+    option_points,
     parse_floats,
     parse_seeds,
     user_instance,
@@ -40,7 +42,8 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
-_TOP_KEYS = {"title", "instances", "seeds", "omega", "baseline", "engine", "run_timeout", "options", "methods"}
+_TOP_KEYS = {"title", "instances", "seeds", "omega", "baseline", "engine", "run_timeout", "options", "methods",
+             "design"}
 _METHOD_KEYS = {"method", "label", "params", "grid"}
 _INSTANCE_KEYS = {"network", "trips", "zones", "name", *INSTANCE_OPTIONS, *READING_KEYS}
 
@@ -84,12 +87,15 @@ def load_experiment(path: str | Path) -> Experiment:
         load_engine(engine)
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
+    design = doc.get("design", "grid")
+    if design not in OPTION_DESIGNS:
+        raise InputError(f"{where}: design {design!r} is not one of: {', '.join(OPTION_DESIGNS)}")
     grid, opts = _option_grid(opts, where)
     try:
         # The TOML keys of [options] are RunOptions' field names, which its messages begin with.
         options = RunOptions(**opts, engine=engine)
-        for point in itertools.product(*(v for _, v in grid)):  # every setting of the grid, now
-            replace(options, **dict(zip([k for k, _ in grid], point, strict=True)))
+        for point in option_points(grid, design):  # every setting the lists make, now
+            replace(options, **point)
     except InputError as exc:
         raise InputError(f"{where} [options] {exc}") from None
     except TypeError as exc:
@@ -138,7 +144,7 @@ def load_experiment(path: str | Path) -> Experiment:
     return Experiment(
         instances=tuple(instances), variants=tuple(variants), seeds=tuple(seeds), omegas=tuple(omegas),
         options=options, baseline=baseline or None, run_timeout=float(timeout), title=str(doc.get("title", "")),
-        option_grid=grid,
+        option_grid=grid, option_design=design,
     )
 
 
