@@ -244,7 +244,7 @@ class GreedyInsertionPolicy:
         plans = {j: v.plan for j, v in state.vehicles.items()}
         if self._limits:  # the engine removes the pick of a passenger who left unserved, not a drop planned with it
             known = state.waiting.keys() | state.onboard.keys()
-            plans = {j: tuple(s for s in plan if s.passenger in known) for j, plan in plans.items()}
+            plans = {j: tuple(s for s in plan if s.passenger in known) if plan else plan for j, plan in plans.items()}
         picks = retried = queued = 0
 
         # π: the destination is now known; insert the drop into the remaining sequence.

@@ -443,6 +443,8 @@ def missing_drops(state: StateView, plans: Mapping[int, Plan]) -> list[tuple[int
     out: list[tuple[int, int]] = []
     for j in sorted(state.vehicles):
         v = state.vehicles[j]
+        if not v.onboard:  # most of a city fleet: nothing to look up
+            continue
         plan = plans.get(j, v.plan)
         out.extend((j, i) for i in v.onboard if Stop.drop(i) not in plan)
     return out

@@ -173,6 +173,9 @@ class Simulator:
         self._decisions: list[dict[str, Any]] = []
         self._wake_token = 0
         self._now = 0.0
+        #: The last view of each standing vehicle (:meth:`_view`), and the vehicles touched since.
+        self._view_cache: dict[int, VehicleView] = {}
+        self._touched: set[int] = set()
         self.led = Ledger(self.requests, len(self.fleet), self.stop, limits=self.limits,
                           dest_known=self.dest_known, ordered=True)
         self.veh = [
@@ -264,6 +267,7 @@ class Simulator:
             v = self.veh[j]
             if version != v.version or not v.active:
                 return None
+            self._touched.add(j)
             if kind == EventKind.NODE:
                 return self._log_event(t, EventKind.NODE, v, -1, point)
             if kind == EventKind.DROPOFF:
@@ -290,12 +294,14 @@ class Simulator:
             return self._log_event(t, EventKind.EXPIRE, None, i, self.requests.origin[i])
         if tag == "join":
             v = self.veh[payload[1]]
+            self._touched.add(v.id)
             v.active, v.pos, v.t0, v.odo0 = True, self.fleet.start[v.id], t, 0.0
             return self._log_event(t, EventKind.JOIN, v, -1, v.pos)
         if tag == "leave":
             v = self.veh[payload[1]]
             if not v.active:
                 return None
+            self._touched.add(v.id)
             if v.onboard:  # γ only when empty: leave at the last drop-off, taking no one new
                 v.leaving = True
                 v.plan = [s for s in v.plan if s.kind is StopKind.DROP]
@@ -404,6 +410,7 @@ class Simulator:
         self._report(v, t)
         v.pos, v.t0, v.odo0 = pos, t, odo
         v.version += 1
+        self._touched.add(v.id)
         stop = v.plan[0] if v.plan else None
         v.route_stop = stop
         if stop is None:
@@ -477,10 +484,29 @@ class Simulator:
                     self._report(v, t)
 
     def _view(self, t: float) -> StateView:
+        """The state the policy sees at ``t``.
+
+        A vehicle standing still (no route) that nothing touched since the last view (``_touched``: every
+        change of its position, plan, riders or leave flag adds it) keeps the very same
+        :class:`VehicleView` object: at city scale most of the fleet stands idle between two decisions,
+        so only the moving and the touched vehicles are read again, and a policy may key tables of its
+        own on that identity (``rhc`` does).
+        """
         self._report_all(t)
+        cache = self._view_cache
+        for j in self._touched:
+            cache.pop(j, None)
+        self._touched.clear()
         vehicles: dict[int, VehicleView] = {}
         for v in self.veh:
             if v.active:
+                if v.route is None:
+                    view = cache.get(v.id)
+                    if view is None:
+                        view = cache[v.id] = VehicleView(v.id, v.pos, len(v.onboard), v.capacity, v.speed,
+                                                         tuple(v.onboard), tuple(v.plan), v.leaving)
+                    vehicles[v.id] = view
+                    continue
                 pos, _ = self._position(v, t)
                 vehicles[v.id] = VehicleView(v.id, pos, len(v.onboard), v.capacity, v.speed,
                                              tuple(v.onboard), tuple(v.plan), v.leaving)
@@ -500,6 +526,7 @@ class Simulator:
                 self._log_event(t, EventKind.REJECT, None, i, self.requests.origin[i])
             for j, plan in checked.plans.items():
                 self.veh[j].plan = list(plan)
+                self._touched.add(j)
                 self._predict(self.veh[j], t)
             if checked.wake_at is not None:
                 self._wake_token += 1
@@ -520,6 +547,7 @@ class Simulator:
         for v in self.veh:
             if any(x in v.plan for x in stops):
                 v.plan = [x for x in v.plan if x not in stops]
+                self._touched.add(v.id)
                 self._predict(v, t)
 
     def _predict(self, v: _Vehicle, t: float) -> None:

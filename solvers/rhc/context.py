@@ -28,13 +28,14 @@ Without deadlines nothing of this runs and the tables are what they were.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from rsopt.core.errors import InputError
-from rsopt.core.model import Objective, StateView, Stop, StopKind
+from rsopt.core.model import Objective, StateView, Stop, StopKind, VehicleView
 from rsopt.core.network import Point, RoadNetwork
 from solvers.rhc.params import RHCParams
 
@@ -173,6 +174,9 @@ class Context:
     deadlines: bool = False
     pick_deadline: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (W,); empty without deadlines
     rejected: tuple[int, ...] = ()  # waiting ids left out: no vehicle can reach them by their pickup deadline
+    # ``veh_target`` as arrays: the stop kind and passenger of every vehicle's current target, -1 for none
+    target_kind: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    target_pid: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def n_vehicles(self) -> int:
@@ -249,36 +253,98 @@ class Context:
         return self.mu_y * (self.T - (tau - float(self.rho[row])))
 
 
+# ============================================================================ the fleet's rows
+class FleetTable:
+    """The per-vehicle rows of :func:`make_context` (ascending vehicle id), kept from epoch to epoch.
+
+    :meth:`update` re-reads only the vehicles whose :class:`~rsopt.core.model.VehicleView` is not the
+    very object read last time (the engines hand the same object for a vehicle that did not change:
+    ``rsopt.engines.builtin``), and all of them when the set of vehicles changed. A view is immutable,
+    so a row read from the same object is the row a fresh read gives: the tables are the same with or
+    without the cache (``tests/test_city_speed_equivalence.py``).
+    """
+
+    def __init__(self) -> None:
+        self.vids: list[int] = []
+        self.views: list[VehicleView] = []
+        self.load = np.zeros(0, np.int64)
+        self.cap = np.zeros(0, np.int64)
+        self.speed = np.zeros(0, np.float64)
+        self.leaving = np.zeros(0, bool)
+        self.n_onb = np.zeros(0, np.int64)
+        self.node = np.zeros(0, np.int64)
+        self.edge = np.zeros(0, np.int64)
+        self.offset = np.zeros(0, np.float64)
+        self.target_kind = np.zeros(0, np.int64)
+        self.target_pid = np.zeros(0, np.int64)
+        self.pos: list[Point] = []
+        self.riders: list[list[int]] = []  # each vehicle's riders, ascending ids
+        self.target: list[Stop | None] = []
+
+    def update(self, state: StateView) -> FleetTable:
+        """Bring the rows to ``state``'s vehicles; returns ``self``."""
+        vids = sorted(state.vehicles)
+        views = list(map(state.vehicles.__getitem__, vids))
+        if vids != self.vids:
+            self._resize(vids)
+            changed: Sequence[int] = range(len(vids))
+        else:
+            changed = [k for k, (v, w) in enumerate(zip(views, self.views, strict=True)) if v is not w]
+        if len(changed):
+            rows = [views[k] for k in changed]
+            idx = np.fromiter(changed, np.int64, len(changed))
+            targets = [v.plan[0] if v.plan else None for v in rows]
+            cols = list(zip(*[(v.load, v.capacity, v.speed, v.leaving, len(v.onboard), *v.position,
+                               -1 if u is None else u[0], -1 if u is None else u[1])
+                              for v, u in zip(rows, targets, strict=True)], strict=True))
+            for arr, col in zip((self.load, self.cap, self.speed, self.leaving, self.n_onb, self.node, self.edge,
+                                 self.offset, self.target_kind, self.target_pid), cols, strict=True):
+                arr[idx] = np.array(col, dtype=arr.dtype)
+            for k, v, u in zip(changed, rows, targets, strict=True):
+                self.pos[k] = v.position
+                self.riders[k] = [int(i) for i in sorted(v.onboard)]
+                self.target[k] = u
+        self.views = views
+        return self
+
+    def _resize(self, vids: list[int]) -> None:
+        a = len(vids)
+        self.vids = vids
+        self.views = []
+        self.load, self.cap, self.n_onb = (np.zeros(a, np.int64) for _ in range(3))
+        self.node, self.edge, self.target_kind, self.target_pid = (np.zeros(a, np.int64) for _ in range(4))
+        self.speed, self.offset = np.zeros(a, np.float64), np.zeros(a, np.float64)
+        self.leaving = np.zeros(a, bool)
+        self.pos = [Point(-1, -1, 0.0)] * a
+        self.riders = [[] for _ in range(a)]
+        self.target = [None] * a
+
+
 def make_context(state: StateView, params: RHCParams, objective: Objective, *, deadlines: bool = False,
-                 ) -> Context:
+                 cache: FleetTable | None = None) -> Context:
     """Tabulate the state at ``t_k``: positions, loads, passengers and all distances the steps read.
 
     With ``deadlines`` (the run's service limits are active) the passengers' deadlines restrict the
-    tables as the module docstring says; without, they are ignored.
+    tables as the module docstring says; without, they are ignored. ``cache``, a :class:`FleetTable`
+    kept from epoch to epoch by the caller, re-reads only the vehicles whose view changed; the context
+    is the same with or without it.
     """
     net = state.network
     t = float(state.time)
-    vids = sorted(state.vehicles)
-    a = len(vids)
-    # One pass over the fleet (it is read at every epoch, for every vehicle).
-    fleet = list(zip(*[(v.load, v.capacity, v.speed, v.leaving, v.position, v.onboard, v.plan)
-                      for v in map(state.vehicles.__getitem__, vids)], strict=True)) or [()] * 7
-    load = np.array(fleet[0], dtype=np.int64)
-    cap = np.array(fleet[1], dtype=np.int64)
-    speed = np.array(fleet[2], dtype=np.float64)
+    fleet = (cache if cache is not None else FleetTable()).update(state)
+    vids, a = fleet.vids, len(fleet.vids)
+    load, cap, speed, leaving = fleet.load.copy(), fleet.cap.copy(), fleet.speed.copy(), fleet.leaving.copy()
     if a and not (np.all(np.isfinite(speed)) and speed.min() > 0):
         raise InputError("RHC state: every vehicle speed must be finite and > 0")
-    n_onb = np.array([len(x) for x in fleet[5]], dtype=np.int64)
-    bad = np.flatnonzero((n_onb != load) | (load > cap))
+    bad = np.flatnonzero((fleet.n_onb != load) | (load > cap))
     if len(bad):
         k = int(bad[0])
-        raise InputError(f"RHC state: vehicle {vids[k]} has load {load[k]} but {n_onb[k]} on board")
-    leaving = np.array(fleet[3], dtype=bool)
+        raise InputError(f"RHC state: vehicle {vids[k]} has load {load[k]} but {fleet.n_onb[k]} on board")
     can_pick = (load < cap) & ~leaving
-    veh_pos: tuple[Point, ...] = tuple(fleet[4])
+    veh_pos: tuple[Point, ...] = tuple(fleet.pos)
 
     onb_veh = np.repeat(np.arange(a, dtype=np.int64), load)  # rows by (vehicle index, id)
-    onb_ids = [int(i) for ob in fleet[5] for i in sorted(ob)]
+    onb_ids = list(itertools.chain.from_iterable(fleet.riders))
     onb_id = np.array(onb_ids, dtype=np.int64)
     passengers = [state.onboard.get(i) for i in onb_ids]
     for i, p in zip(onb_ids, passengers, strict=True):
@@ -290,7 +356,7 @@ def make_context(state: StateView, params: RHCParams, objective: Objective, *, d
         raise InputError("RHC state: an onboard passenger has no pickup time")
     onb_start = np.concatenate([[0], np.cumsum(load)[:-1]]).astype(np.int64) if a else np.zeros(0, np.int64)
 
-    ev = point_ends(net, veh_pos)
+    ev = ends_of(net, fleet.node.copy(), fleet.edge.copy(), fleet.offset.copy())
     eo = point_ends(net, odest)
     if len(onb_ids):
         d_vo = dist_pairs(net, sub_ends(ev, onb_veh), eo)
@@ -352,7 +418,7 @@ def make_context(state: StateView, params: RHCParams, objective: Objective, *, d
         y_max=objective.y_max, mu_w=objective.mu_w, mu_y=objective.mu_y, T=objective.horizon_T,
         lam_length=params.discount_length(objective),
         veh_id=np.array(vids, dtype=np.int64), veh_pos=veh_pos, load=load, cap=cap, speed=speed,
-        can_pick=can_pick, veh_target=tuple(p[0] if p else None for p in fleet[6]), onb_start=onb_start,
+        can_pick=can_pick, veh_target=tuple(fleet.target), onb_start=onb_start,
         wait_id=np.array(wids, dtype=np.int64), wait_origin=worig, phi=phi,
         onb_id=onb_id, onb_veh=onb_veh, onb_dest=tuple(odest), rho=rho,
         d_vw=d_vw, d_vo=d_vo, d_ww=d_ww, d_wo=d_wo, d_ow=d_ow, d_oo=d_oo, nb_w=nb_w, nb_o=nb_o,
@@ -360,6 +426,7 @@ def make_context(state: StateView, params: RHCParams, objective: Objective, *, d
         onb_row=dict(zip(onb_ids, range(len(onb_ids)), strict=True)),
         ride_cost=ride_cost, ends_v=ev, ends_w=ew, ends_o=eo,
         deadlines=deadlines, pick_deadline=pick_deadline, rejected=rejected,
+        target_kind=fleet.target_kind.copy(), target_pid=fleet.target_pid.copy(),
     )
 
 

@@ -16,7 +16,7 @@ per-pair Python loops replaced by array operations over all vehicles, points and
 - what only logs and tests read (the sets by vehicle id, the routes, the points as
   :class:`~rsopt.core.network.Point`) is assembled on first access.
 
-``tests/test_scale_equivalence.py`` checks the two builds equal on random states and whole runs.
+``tests/solvers/test_scale_equivalence.py`` checks the two builds equal on random states and whole runs.
 """
 
 from __future__ import annotations
@@ -239,8 +239,11 @@ def active_pairs(ctx: Context, H: float, *, sticky: bool, own_drop: bool) -> Act
 def _sticky_codes(ctx: Context, codes: PairCodes) -> np.ndarray:
     """The current target of every vehicle, where it is in ``Φ_j`` and reachable (A12)."""
     a = ctx.n_vehicles
-    kind = np.fromiter((-1 if u is None else u[0] for u in ctx.veh_target), np.int64, a)
-    pid = np.fromiter((-1 if u is None else u[1] for u in ctx.veh_target), np.int64, a)
+    if len(ctx.target_kind) == a:  # make_context's arrays of veh_target
+        kind, pid = ctx.target_kind, ctx.target_pid
+    else:
+        kind = np.fromiter((-1 if u is None else u[0] for u in ctx.veh_target), np.int64, a)
+        pid = np.fromiter((-1 if u is None else u[1] for u in ctx.veh_target), np.int64, a)
     row = np.full(a, -1, dtype=np.int64)
     pick = np.flatnonzero((kind == PICK) & ctx.can_pick)
     if len(pick) and ctx.n_waiting:

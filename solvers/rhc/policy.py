@@ -56,7 +56,7 @@ from rsopt.core.params import as_dict, configure
 from rsopt.core.status import SolveStatus
 from solvers.registry import load_solvers
 from solvers.rhc.build import build_subproblem
-from solvers.rhc.context import make_context
+from solvers.rhc.context import FleetTable, make_context
 from solvers.rhc.horizon import wake_horizon
 from solvers.rhc.params import CHOSEN, PAPER, RHCParams
 from solvers.rhc.threshold import threshold_rule
@@ -125,6 +125,11 @@ class RHCPolicy:
         self._objective: Objective | None = None
         self._deadlines = False  # the run's service limits are active (set by start)
         self._pending_wake = math.inf  # the κ last asked for (the simulator keeps only the latest)
+        self._fleet = FleetTable()  # the fleet's rows from epoch to epoch (make_context's cache)
+
+    def _table(self) -> FleetTable | None:
+        """The fleet table :func:`make_context` updates in place; none in the reference mode (a fresh read)."""
+        return None if self.reference else self._fleet
 
     @property
     def parameters(self) -> dict[str, Any]:
@@ -138,6 +143,7 @@ class RHCPolicy:
         self._deadlines = setup.limits.active
         self._pending_wake = math.inf
         self._faults = 0
+        self._fleet = FleetTable()
         self.params.distance_scale(setup.network)
         self._solver = self._given if self._given is not None else self._make_solver()
 
@@ -208,7 +214,7 @@ class RHCPolicy:
     def _threshold(self, state: StateView, passengers: list[int]) -> Decision:
         assert self._objective is not None
         t0 = time.perf_counter()
-        ctx = make_context(state, self.params, self._objective, deadlines=self._deadlines)
+        ctx = make_context(state, self.params, self._objective, deadlines=self._deadlines, cache=self._table())
         steps, changed = threshold_rule(ctx, passengers, self.params.theta)
         controls: dict[int, Plan] = {j: (stop,) for j, stop in changed.items()}
         deltas = [s.delta for s in steps if s.vehicle >= 0]
@@ -226,8 +232,8 @@ class RHCPolicy:
     def _full(self, state: StateView, objective: Objective, *, trigger: str) -> Decision:
         assert self._solver is not None
         t0 = time.perf_counter()
-        sp, info = build_subproblem(state, self.params, objective, reference=self.reference,
-                                    deadlines=self._deadlines)
+        ctx = make_context(state, self.params, objective, deadlines=self._deadlines, cache=self._table())
+        sp, info = build_subproblem(state, self.params, objective, ctx=ctx, reference=self.reference)
         t1 = time.perf_counter()
         sol, fault = self._solve(sp, state.time)
         t2 = time.perf_counter()
