@@ -4,15 +4,19 @@ Not a test. Every case runs in a fresh subprocess (so its peak resident memory i
 the fast path and once with the reference mode (``RHCPolicy.reference``, ``GreedyInsertionPolicy.reference``),
 on the same seed; the two runs must give the same passenger table, and the script says so.
 
-Cases: the midtown network (``nyc-midtown-1000``) with 38, 100, 300 and 1,000 vehicles, demand
+Cases: the midtown network (``nyc-midtown-1000``) with 38, 100, 300, 1,000 and 2,000 vehicles, demand
 scaled with the fleet (5,000 requests/hour per 1,000 vehicles), and the overload case
-``nyc-10x10`` at 16 requests/min with its 8 vehicles.
+``nyc-10x10`` at 16 requests/min with its 8 vehicles. ``--max-wait`` / ``--max-delay`` run them with
+service limits (what a row records as ``max_wait_s`` / ``max_delay_s``, ``null`` for none). A method
+without a reference mode (``rtv``) runs once, fast.
 
 Usage::
 
     python benchmarks/bench_scale.py --sim-s 300 --jsonl /tmp/scale.jsonl            # all cases
     python benchmarks/bench_scale.py --sim-s 120 --cases mid-1000 --jsonl /tmp/scale.jsonl
     python benchmarks/bench_scale.py --sim-s 300 --cases mid-38 --repeat 3            # medians of 3
+    python benchmarks/bench_scale.py --sim-s 300 --warmup-s 300 --cases mid-1000 --methods rhc,gh,rtv \
+        --max-wait 300 --max-delay 600 --no-reference                                 # with limits
     python benchmarks/bench_scale.py --table /tmp/scale.jsonl                         # markdown
 
 ``--sim-s`` is the simulated duration after ``--warmup-s`` (defaults: one hour, no warm-up); a short
@@ -25,6 +29,7 @@ import argparse
 import hashlib
 import itertools
 import json
+import math
 import resource
 import subprocess
 import sys
@@ -41,35 +46,47 @@ CASES = {
     "mid-100": ("nyc-midtown-1000", 100, 5000 / 60 * 100 / 1000),
     "mid-300": ("nyc-midtown-1000", 300, 5000 / 60 * 300 / 1000),
     "mid-1000": ("nyc-midtown-1000", 1000, 5000 / 60),
+    "mid-2000": ("nyc-midtown-1000", 2000, 5000 / 60 * 2),
     "overload": ("nyc-10x10", 8, 16.0),
 }
 
 
-def run_one(case: str, method: str, reference: bool, sim_s: float, warmup_s: float, seed: int) -> dict:
+def has_reference(method: str) -> bool:
+    """Whether ``method``'s policy has a reference mode (a ``reference`` attribute)."""
+    from rsopt.core.methods import make_policy
+
+    return hasattr(make_policy(method), "reference")
+
+
+def run_one(case: str, method: str, reference: bool, sim_s: float, warmup_s: float, seed: int,
+            max_wait_s: float = math.inf, max_delay_s: float = math.inf) -> dict:
     """One run in this process; what the table reports."""
     import instances
     from rsopt.core.methods import make_policy
     from rsopt.core.metrics import passenger_table
-    from rsopt.core.model import Objective
+    from rsopt.core.model import Objective, ServiceLimits
     from rsopt.core.records import StopRule
-    from rsopt.engines.builtin import simulate
+    from rsopt.engines.builtin import Simulator
 
     name, vehicles, rate = CASES[case]
     inst = instances.get(name)
     policy = make_policy(method)
-    policy.reference = reference  # type: ignore[attr-defined]
+    if reference:
+        policy.reference = True  # type: ignore[attr-defined]
     end = warmup_s + sim_s
     fleet = inst.make_fleet(seed, vehicles=vehicles)
     requests = inst.make_requests(seed, rate_per_min=rate, until_s=end + 600.0)
+    limits = ServiceLimits(max_wait_s, max_delay_s)
     t0 = time.perf_counter()
-    res = simulate(inst.network, fleet, requests, policy, Objective(),
-                   stop=StopRule(end_time=end, warmup=warmup_s), seed=seed)
+    res = Simulator(inst.network, fleet, requests, policy, Objective(),
+                    stop=StopRule(end_time=end, warmup=warmup_s), seed=seed, limits=limits).run()
     wall = time.perf_counter() - t0
     ms = np.asarray(res.decisions["wall_s"], dtype=np.float64) * 1e3 if len(res.decisions) else np.zeros(1)
     table = passenger_table(res).to_csv(index=False)
     return {
         "case": case, "instance": name, "vehicles": vehicles, "rate_per_min": rate, "method": method,
         "mode": "reference" if reference else "fast", "sim_s": sim_s, "warmup_s": warmup_s, "seed": seed,
+        **limits.as_dict(),
         "decisions": len(res.decisions), "decisions_per_h": len(res.decisions) * 3600.0 / end,
         "p50_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)), "max_ms": float(ms.max()),
         "wall_s": wall, "wall_per_sim_h_s": wall * 3600.0 / end,
@@ -129,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sim-s", type=float, default=3600.0, help="simulated seconds after the warm-up")
     ap.add_argument("--warmup-s", type=float, default=0.0)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--max-wait", type=float, default=math.inf, metavar="SECONDS", help="service limit (default none)")
+    ap.add_argument("--max-delay", type=float, default=math.inf, metavar="SECONDS", help="service limit (default none)")
     ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, of: {', '.join(CASES)}")
     ap.add_argument("--methods", default="rhc,gh")
     ap.add_argument("--no-reference", action="store_true", help="skip the reference-mode runs")
@@ -143,17 +162,19 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a.one is not None:
         case, method, mode = a.one
-        print(json.dumps(run_one(case, method, mode == "reference", a.sim_s, a.warmup_s, a.seed)))
+        print(json.dumps(run_one(case, method, mode == "reference", a.sim_s, a.warmup_s, a.seed,
+                                 a.max_wait, a.max_delay)))
         return 0
     rows = []
     for case in a.cases.split(","):
         if case not in CASES:
             ap.error(f"unknown case {case!r}")
         for method, rep in itertools.product(a.methods.split(","), range(a.repeat)):
-            modes = ("fast",) if a.no_reference else ("fast", "reference")
+            modes = ("fast",) if a.no_reference or not has_reference(method) else ("fast", "reference")
             for mode in modes if rep % 2 == 0 else modes[::-1]:
                 cmd = [sys.executable, __file__, "--one", case, method, mode, "--sim-s", str(a.sim_s),
-                       "--warmup-s", str(a.warmup_s), "--seed", str(a.seed)]
+                       "--warmup-s", str(a.warmup_s), "--seed", str(a.seed),
+                       "--max-wait", str(a.max_wait), "--max-delay", str(a.max_delay)]
                 done = subprocess.run(cmd, check=True, capture_output=True, text=True)
                 row = json.loads(done.stdout.strip().splitlines()[-1])
                 rows.append(row)
