@@ -32,7 +32,7 @@ unchanged (the set packing above, over feasible columns only):
   request some vehicle reaches in time but did not have in its pool of ``K`` is retried instead), and
   at any decision, a request no plan picks whose pickup deadline comes no later than the next epoch
   (no epoch can assign it in time any more);
-- a pickup's drop is inserted by :func:`baselines.insertion.insert_missing_drops` with ``deadlines``
+- a pickup's drop is inserted by :func:`rsopt.baselines.insertion.insert_missing_drops` with ``deadlines``
   (the cheapest position at which every stop is on time, else one that keeps every pick on time with
   the least lateness of the drops), as in every method.
 
@@ -54,8 +54,8 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
-from baselines.insertion import changed_plans, evaluate, fill, insert_missing_drops, interleavings, stop_table
-from baselines.rtv_trips import too_late
+from rsopt.baselines.insertion import changed_plans, evaluate, fill, insert_missing_drops, interleavings, stop_table
+from rsopt.baselines.rtv_trips import too_late
 from rsopt.core.errors import InputError
 from rsopt.core.model import (
     NO_LIMITS,

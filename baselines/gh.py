@@ -16,7 +16,7 @@ Service guarantees (``setup.limits.active``): a position is feasible only if, on
 predicted schedule after the insertion (its speed on the planning network, as above), every pick of
 the sequence is at or before that passenger's pickup deadline and every drop at or before its
 drop-off deadline (a stop the current sequence already reaches late may only not be delayed further,
-:func:`baselines.insertion.insertion_deadlines`). A request that no vehicle can take so is rejected
+:func:`rsopt.baselines.insertion.insertion_deadlines`). A request that no vehicle can take so is rejected
 at once (``Decision.reject``), as in Alonso-Mora et al. and FleetPy; so nothing is queued and
 ``retry_on`` has no effect. The drop-off deadlines checked depend on what is known at the request:
 
@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.insertion import (
+from rsopt.baselines.insertion import (
     changed_plans,
     cheapest_insertion,
     first_minimum,
@@ -131,9 +131,9 @@ def best_pick_insertion(
     the reference (every position of every vehicle that takes requests), so decision logs agree.
 
     With ``deadlines`` a position counts only if every stop of the new sequence is on time
-    (:func:`baselines.insertion.insertion_deadlines`); unless ``reference``, a vehicle that cannot reach
+    (:func:`rsopt.baselines.insertion.insertion_deadlines`); unless ``reference``, a vehicle that cannot reach
     the origin by the pickup deadline even directly is then skipped. If the destination is known then,
-    the choice also carries ``drop passenger`` (:func:`baselines.insertion.pick_and_drop`), so that
+    the choice also carries ``drop passenger`` (:func:`rsopt.baselines.insertion.pick_and_drop`), so that
     its drop-off deadline is planned for and kept by later insertions.
     """
     if cost not in PICK_COSTS:

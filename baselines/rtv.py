@@ -3,10 +3,10 @@
 Every ``batch_s`` seconds the waiting requests (those assigned but not yet picked up included, so they
 may change vehicle) are assigned to vehicles as whole *trips*; riders on board stay where they are:
 
-1. RV and RTV graphs (:mod:`baselines.rtv_trips`): the trips every vehicle can serve within the
+1. RV and RTV graphs (:mod:`rsopt.baselines.rtv_trips`): the trips every vehicle can serve within the
    waiting limit ``Ω`` of their requests and the delay limit ``Δ`` of its riders, each with its best
    stop order and its cost ``c(T, v) = J(plan) − J(empty trip)``, where ``J`` is the ω-weighted
-   waiting of the picks and riding of the riders, the terms of WS (``baselines.insertion``).
+   waiting of the picks and riding of the riders, the terms of WS (``rsopt.baselines.insertion``).
 2. The ILP over binaries ``ε_{T,v}`` and ``χ_r`` (request left unassigned)::
 
        min  Σ c(T,v) ε_{T,v} + Σ_r c_ko,r χ_r
@@ -59,7 +59,7 @@ default) everything above holds as written. With them:
   rule rejects a request no plan picks whose deadline comes before the next batch. Otherwise an
   unassigned request is retried at the next batch, as without limits.
 - Rebalancing sends an idle vehicle only to a request it reaches by its pickup deadline.
-- A pickup's drop is inserted by :func:`baselines.insertion.insert_missing_drops` with ``deadlines``
+- A pickup's drop is inserted by :func:`rsopt.baselines.insertion.insert_missing_drops` with ``deadlines``
   (the cheapest position at which every stop is on time, else one that keeps every pick on time with
   the least lateness of the drops), as in every method.
 
@@ -82,8 +82,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linear_sum_assignment
 
-from baselines.insertion import changed_plans, insert_missing_drops
-from baselines.rtv_trips import (
+from rsopt.baselines.insertion import changed_plans, insert_missing_drops
+from rsopt.baselines.rtv_trips import (
     VehicleTrips,
     batch_limits,
     drop_list,

@@ -27,7 +27,7 @@ by its deadline ``L_q`` and every rider's drop ``i`` by its deadline ``D_i`` (:c
   counted as cut and
   no larger trip of that vehicle is generated.
 
-Everything is vectorized per vehicle and trip size over :func:`baselines.insertion.evaluate`, with the
+Everything is vectorized per vehicle and trip size over :func:`rsopt.baselines.insertion.evaluate`, with the
 distances from ``state.network.distance_matrix`` (the planning network, which under the sumo engine is
 not the instance's graph).
 
@@ -35,7 +35,7 @@ not the instance's graph).
 are the passengers' own (``PassengerView.pickup_deadline`` and ``dropoff_deadline``) instead of ``Ω``
 and ``Δ``, and a pickup deadline is never relaxed (the policy rejects what cannot meet it). The drop
 insertion at a pickup that keeps those deadlines is the one of every method:
-:func:`baselines.insertion.insert_missing_drops` with ``deadlines``.
+:func:`rsopt.baselines.insertion.insert_missing_drops` with ``deadlines``.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from baselines.insertion import StopTable, evaluate, fill, interleavings, stop_table
+from rsopt.baselines.insertion import StopTable, evaluate, fill, interleavings, stop_table
 from rsopt.core.model import Objective, Plan, StateView, Stop, StopKind
 from rsopt.core.tolerance import tolerances
 

@@ -49,7 +49,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def run_one(case: str, method: str, sim_s: float, warmup_s: float, seed: int, max_wait_s: float,
             max_delay_s: float) -> dict:
     """One run in this process; its line (without the commit and the code it ran)."""
-    import instances
+    from rsopt import instances
     from rsopt.core.methods import make_policy
     from rsopt.core.metrics import passenger_table
     from rsopt.core.model import Objective, ServiceLimits

@@ -56,8 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="solves per backend with --ilp")
     a = ap.parse_args(argv)
 
-    import instances
-    from baselines.rtv import RTVPolicy, TripTable, solve_ilp
+    from rsopt import instances
+    from rsopt.baselines.rtv import RTVPolicy, TripTable, solve_ilp
     from rsopt.core.methods import make_policy, parse_variant
     from rsopt.core.model import Objective
     from rsopt.core.records import StopRule

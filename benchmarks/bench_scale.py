@@ -61,7 +61,7 @@ def has_reference(method: str) -> bool:
 def run_one(case: str, method: str, reference: bool, sim_s: float, warmup_s: float, seed: int,
             max_wait_s: float = math.inf, max_delay_s: float = math.inf) -> dict:
     """One run in this process; what the table reports."""
-    import instances
+    from rsopt import instances
     from rsopt.core.methods import make_policy
     from rsopt.core.metrics import passenger_table
     from rsopt.core.model import Objective, ServiceLimits

@@ -1,6 +1,6 @@
 """Decision time of every subproblem solver against fleet size, written to ``docs/benchmarks.md``.
 
-Subproblems come from :func:`solvers.random_subproblems.fleet_subproblem` (each vehicle 1 to 6
+Subproblems come from :func:`rsopt.solvers.random_subproblems.fleet_subproblem` (each vehicle 1 to 6
 options, pickups shared among nearby vehicles, 1 to 3 waiting passengers per vehicle), in both reward
 modes. Each solver solves each instance once (``lexmin=False``, the production call), one solver at a
 time over all instances of a size, and the wall time of ``solve`` is recorded. The table gives
@@ -8,7 +8,7 @@ medians and 95th percentiles in ms and the ratio of each median to the fastest s
 Every instance's values are cross-checked between the solvers that solved it. Enumeration runs only
 on instances within its limit; a solver whose time on one size exceeds the budget is not run on
 larger sizes. The fast path is also timed with each of its two matching back ends forced
-(``fast[dense]``, ``fast[sparse]``), which is how its size switch ``solvers.assignment.DENSE_CELLS``
+(``fast[dense]``, ``fast[sparse]``), which is how its size switch ``rsopt.solvers.assignment.DENSE_CELLS``
 was chosen.
 
 Usage::
@@ -30,12 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-import solvers.assignment as assignment
+import rsopt.solvers.assignment as assignment
 from rsopt.core.status import SolveStatus
 from rsopt.experiment.runner import source_commit
-from solvers.random_subproblems import fleet_subproblem
-from solvers.registry import load_solvers
-from solvers.subproblem import Subproblem, SubproblemSolver, SubproblemTooLarge
+from rsopt.solvers.random_subproblems import fleet_subproblem
+from rsopt.solvers.registry import load_solvers
+from rsopt.solvers.subproblem import Subproblem, SubproblemSolver, SubproblemTooLarge
 
 INSTANCES = {8: 30, 38: 30, 100: 20, 300: 12, 1000: 8}
 
@@ -84,7 +84,7 @@ def machine() -> list[str]:
 
 
 def run(sizes: list[int], seed: int, budget: float, milp_time_limit: float) -> tuple[list[str], str]:
-    from solvers.milp import CvxpyMilpSolver
+    from rsopt.solvers.milp import CvxpyMilpSolver
 
     factories: dict[str, Callable[[], SubproblemSolver]] = dict(load_solvers())
     factories["milp"] = lambda: CvxpyMilpSolver(time_limit=milp_time_limit)
@@ -203,11 +203,11 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "Written by `benchmarks/bench_subproblem.py` "
         f"({settings}; {time.perf_counter() - t0:.0f} s in all; commit {source_commit()}). Subproblems from",
-        "`solvers.random_subproblems.fleet_subproblem`: each vehicle 1-6 options (own drops, nearest",
+        "`rsopt.solvers.random_subproblems.fleet_subproblem`: each vehicle 1-6 options (own drops, nearest",
         "pickups), pickups shared among nearby vehicles, 1-3 waiting passengers per vehicle. One",
         "`solve(problem)` per instance and solver (`lexmin=False`, the production call), wall time;",
         "`× fastest` is the ratio of medians. Values of all solvers agree on every instance (rel 1e-7).",
-        "`fast` is the production path (`solvers.assignment`, switching between `fast[dense]`",
+        "`fast` is the production path (`rsopt.solvers.assignment`, switching between `fast[dense]`",
         "= `linear_sum_assignment` and `fast[sparse]` = `min_weight_full_bipartite_matching` at",
         f"`DENSE_CELLS` = {assignment.DENSE_CELLS:,} matrix cells); `milp` is cvxpy + HiGHS (compile",
         "included); `enum` is the numpy enumeration (limit 2,000,000 joint choices).",

@@ -58,7 +58,7 @@ from rsopt.experiment.runner import run_policy, source_commit
 from rsopt.experiment.spec import RunSpec
 from rsopt.experiment.store import _keys
 from rsopt.experiment.sweep import spec_from_json
-from solvers.rhc.params import CHOSEN
+from rsopt.solvers.rhc.params import CHOSEN
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDS = ("tt-builtin-free", "tt-builtin-calibrated", "tt-sumo-free", "tt-sumo-online")

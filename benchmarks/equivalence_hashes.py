@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-import instances
+from rsopt import instances
 from rsopt.core.methods import make_policy
 from rsopt.core.metrics import passenger_table
 from rsopt.core.model import Objective

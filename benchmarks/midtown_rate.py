@@ -24,9 +24,9 @@ import numpy as np
 import pandas as pd
 import sumolib
 
-from instances.matching import EdgeMatcher
-from instances.registry import MIDTOWN_NET, SCALE_RATE_PER_MIN, TLC_HEAD, TLC_SLICE, _data, get
-from instances.tlc import match_trips, project
+from rsopt.instances.matching import EdgeMatcher
+from rsopt.instances.registry import MIDTOWN_NET, SCALE_RATE_PER_MIN, TLC_HEAD, TLC_SLICE, _data, get
+from rsopt.instances.tlc import match_trips, project
 
 MARGIN_M = 30.0
 

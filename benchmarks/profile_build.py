@@ -2,7 +2,7 @@
 
 Not a test. Runs ``rhc`` on ``nyc-midtown-1000`` (the fleet cut to ``--vehicles``, demand scaled with
 it as in ``bench_scale.py``) up to ``--at`` simulated seconds, keeps the last state a decision saw,
-and times every step of ``solvers.rhc.fast.build_fast`` on it with ``timeit`` (a profiler inflates
+and times every step of ``rsopt.solvers.rhc.fast.build_fast`` on it with ``timeit`` (a profiler inflates
 Python-heavy code, so the steps are timed one by one). Prints one line per step, in ms.
 
 Usage::
@@ -21,18 +21,18 @@ from typing import Any
 
 import numpy as np
 
-import instances
+from rsopt import instances
 from rsopt.core.methods import make_policy
 from rsopt.core.model import Objective, StateView
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import simulate
-from solvers.assignment import AssignmentSolver
-from solvers.rhc import CHOSEN, fast
-from solvers.rhc.build import build_subproblem
-from solvers.rhc.context import make_context
-from solvers.rhc.horizon import planning_horizon
-from solvers.rhc.routes import future_owner, priority_ranks
-from solvers.subproblem import Subproblem
+from rsopt.solvers.assignment import AssignmentSolver
+from rsopt.solvers.rhc import CHOSEN, fast
+from rsopt.solvers.rhc.build import build_subproblem
+from rsopt.solvers.rhc.context import make_context
+from rsopt.solvers.rhc.horizon import planning_horizon
+from rsopt.solvers.rhc.routes import future_owner, priority_ranks
+from rsopt.solvers.subproblem import Subproblem
 
 
 def capture(vehicles: int, at: float, seed: int) -> tuple[StateView, Any, float, Any]:

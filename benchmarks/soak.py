@@ -21,7 +21,7 @@ import time
 import tracemalloc
 from concurrent.futures import ProcessPoolExecutor
 
-import instances
+from rsopt import instances
 from rsopt.core.metrics import passenger_table, summarize
 from rsopt.core.model import Objective
 from rsopt.core.records import InvariantError

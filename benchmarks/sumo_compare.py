@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-import instances
+from rsopt import instances
 from rsopt.core.metrics import passenger_table, summarize
 from rsopt.core.model import Objective
 from rsopt.engines.base import RunOptions, demand_until

@@ -1,5 +1,5 @@
 """Named instances (road network, fleet, demand) built from the data files shipped in ``data/``."""
 
-from instances.registry import Instance, custom, get, names
+from rsopt.instances.registry import Instance, custom, get, names
 
 __all__ = ["Instance", "custom", "get", "names"]

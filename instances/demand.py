@@ -12,10 +12,10 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from instances.tlc import TlcTrips
 from rsopt.core.errors import InputError
 from rsopt.core.model import Requests
 from rsopt.core.network import Point, RoadNetwork
+from rsopt.instances.tlc import TlcTrips
 
 #: Trips shorter than this (network distance, m) are redrawn (docs/instances.md).
 MIN_TRIP_M = 100.0

@@ -1,7 +1,7 @@
 """Matching points to a road network: the edges' shapes, a KD-tree of points along them, and the nearest
 edge position to a planar point (the TLC trips' ends, the taxi zones' centroids and edges).
 
-:mod:`instances.tlc` matches trip ends with it and :mod:`instances.zones` places zones; both import it,
+:mod:`rsopt.instances.tlc` matches trip ends with it and :mod:`rsopt.instances.zones` places zones; both import it,
 so that neither imports the other.
 """
 

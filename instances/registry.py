@@ -16,13 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from instances.demand import Demand, Mode, PoissonDemand, TlcDemand, random_edge_points
-from instances.matching import EdgeMatcher
-from instances.tlc import TOLERANCE_M, match_trips
 from rsopt.core.errors import InputError
 from rsopt.core.model import Fleet, Requests
 from rsopt.core.network import RoadNetwork, grid_network
 from rsopt.engines.sumo.netfile import load_network, read_sumo_network
+from rsopt.instances.demand import Demand, Mode, PoissonDemand, TlcDemand, random_edge_points
+from rsopt.instances.matching import EdgeMatcher
+from rsopt.instances.tlc import TOLERANCE_M, match_trips
 
 DATA = Path(__file__).resolve().with_name("data")
 
@@ -376,7 +376,7 @@ def custom(
     trips_path
         A TLC trip file, Parquet or CSV, of any kind (yellow, green, fhv, fhvhv: told by its columns, or
         ``trips_kind``); records with zone numbers need ``zones`` (the taxi-zone file), mapped by
-        ``zone_rule`` and ``zone_seed`` (:func:`instances.tlc.match_trips`); ``trips_window``
+        ``zone_rule`` and ``zone_seed`` (:func:`rsopt.instances.tlc.match_trips`); ``trips_window``
         (``"FIRST,LAST"``, two timestamps) keeps the trips requested between them, filtered while the file
         is read. Without it, the demand is Poisson with uniform origins and destinations.
     rate_per_min

@@ -1,9 +1,9 @@
 """NYC TLC trip records: read, clean, project, match to a road network, and report.
 
 Files are Parquet or CSV (``.csv``, ``.csv.gz``) of any TLC kind, yellow, green, fhv or fhvhv
-(:mod:`instances.tlc_kinds`), read with pyarrow in batches of only the needed columns. Trips with
+(:mod:`rsopt.instances.tlc_kinds`), read with pyarrow in batches of only the needed columns. Trips with
 coordinates (yellow and green to mid-2016) are matched to the nearest edge position; trips with zones
-are placed by a zone file (:mod:`instances.zones`).
+are placed by a zone file (:mod:`rsopt.instances.zones`).
 
 Every row of a file is accounted for: it is either kept (both ends placed on the network) or dropped
 for the first of these reasons that applies, in this order (:data:`DROP_REASONS` for coordinates,
@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from instances.matching import EdgeMatcher, shape_xy
-from instances.tlc_kinds import KNOWN_COLUMNS, Layout, layout
-from instances.zones import ZoneMap, read_zones
 from rsopt.core.errors import InputError, file_trouble
 from rsopt.core.network import Point, RoadNetwork
+from rsopt.instances.matching import EdgeMatcher, shape_xy
+from rsopt.instances.tlc_kinds import KNOWN_COLUMNS, Layout, layout
+from rsopt.instances.zones import ZoneMap, read_zones
 
 PICKUP_TIME = "tpep_pickup_datetime"
 DROPOFF_TIME = "tpep_dropoff_datetime"
@@ -460,7 +460,7 @@ def match_trips(
 ) -> TlcTrips:
     """Read a TLC trip file (Parquet or CSV, any kind), clean it and place both ends of every trip on ``network``.
 
-    The file is read in batches of only the columns its kind needs (:mod:`instances.tlc_kinds`), and
+    The file is read in batches of only the columns its kind needs (:mod:`rsopt.instances.tlc_kinds`), and
     every row is either dropped, counted for the first reason that applies, or kept; only kept trips
     are held, so a month of fhvhv need not fit in memory. In Parquet, row groups whose statistics put
     them outside ``time_window`` are not read.
@@ -479,12 +479,12 @@ def match_trips(
         another kind than said is refused.
     zones
         A zone file (the TLC's taxi-zone shapefile or a GeoJSON with ``LocationID``, any CRS), or a
-        :class:`~instances.zones.ZoneMap` read before; needed by files with zones instead of
+        :class:`~rsopt.instances.zones.ZoneMap` read before; needed by files with zones instead of
         coordinates (yellow and green since July 2016, fhv, fhvhv). Files with coordinates are matched
         by their coordinates and do not use it.
     zone_rule, zone_seed
         How a trip's zone becomes a network point (``"random-edge"``, the default, or ``"centroid"``) and
-        the seed of ``random-edge`` (:mod:`instances.zones`).
+        the seed of ``random-edge`` (:mod:`rsopt.instances.zones`).
     batch_rows
         Rows per Parquet batch (CSV batches are 1 MB of text).
 

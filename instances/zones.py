@@ -3,7 +3,7 @@
 A zone file is the TLC's taxi-zone shapefile (``taxi_zones.shp`` with its ``.prj``, EPSG:2263) or a
 GeoJSON, any CRS, with a ``LocationID`` and a polygon per zone; it is read with geopandas (pyogrio)
 and projected to the network's planar meters (its own projection plus its net offset, as
-:func:`instances.tlc.project` places longitude/latitude). Rows with the same ``LocationID`` are one zone
+:func:`rsopt.instances.tlc.project` places longitude/latitude). Rows with the same ``LocationID`` are one zone
 (the TLC's file has zones 56 and 103 in several rows).
 
 Every zone of the file is accounted for (:data:`ZONE_COUNTS`): dropped as unknown (264 and 265, the
@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from instances.matching import EdgeMatcher, shape_xy
 from rsopt.core.errors import InputError, file_trouble
 from rsopt.core.network import RoadNetwork
+from rsopt.instances.matching import EdgeMatcher, shape_xy
 
 ZONE_RULES = ("random-edge", "centroid")
 #: The TLC's unknown zones: 264 "Unknown" (NV) and 265 "Outside of NYC" (NA), in no zone file's polygons.

@@ -520,7 +520,7 @@ def _add_trips_flags(p: argparse.ArgumentParser) -> None:
 
 
 def _trips_reading(args: argparse.Namespace) -> dict[str, Any]:
-    """How ``--trips`` is read (``instances.tlc.match_trips``' settings), refused without ``--trips``."""
+    """How ``--trips`` is read (``rsopt.instances.tlc.match_trips``' settings), refused without ``--trips``."""
     given = [f for f, v in (("--trips-kind", args.trips_kind), ("--zones", args.zones),
                             ("--trips-window", args.trips_window)) if v is not None]
     if given and not args.trips:

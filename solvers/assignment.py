@@ -22,7 +22,7 @@ pair), and an assignment that cannot give each of them a pair is infeasible (``-
 is then no candidate. Nothing else changes, so the path stays exact.
 
 Lexicographic minimum: the fix-and-resolve of docs/formulation.md ("Ties",
-:func:`~solvers.subproblem.lexmin_by_fixing`) over these exact solves, which handle fixes natively.
+:func:`~rsopt.solvers.subproblem.lexmin_by_fixing`) over these exact solves, which handle fixes natively.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
 from rsopt.core.status import SolveStatus
-from solvers.subproblem import (
+from rsopt.solvers.subproblem import (
     FREE,
     RewardMode,
     Solution,

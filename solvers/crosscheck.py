@@ -1,7 +1,7 @@
 """``rsopt crosscheck``: every subproblem solver on the same subproblems from simulated states.
 
 Subproblems are captured from RHC runs of an instance (a recording wrapper around the fast solver sees
-every full solve's :class:`~solvers.subproblem.Subproblem`), sampled, and then solved by every
+every full solve's :class:`~rsopt.solvers.subproblem.Subproblem`), sampled, and then solved by every
 registered solver with ``lexmin=True``. Each case must give equal optimal values (relative ``1e-7``)
 and the same lexicographic-minimum decision in every solver. Subproblems larger than the enumeration
 limit are counted and compared among the other solvers.
@@ -21,17 +21,17 @@ from typing import Any
 
 import numpy as np
 
-import instances
+from rsopt import instances
 from rsopt.core.errors import InputError
 from rsopt.core.model import Objective
 from rsopt.core.params import as_dict, configure
 from rsopt.core.records import StopRule
 from rsopt.core.status import SolveStatus
 from rsopt.engines.builtin import simulate
-from solvers.random_subproblems import save_cases
-from solvers.registry import load_solvers
-from solvers.rhc import PRESETS, RHCParams, RHCPolicy, preset
-from solvers.subproblem import RewardMode, Solution, Subproblem, SubproblemSolver, SubproblemTooLarge
+from rsopt.solvers.random_subproblems import save_cases
+from rsopt.solvers.registry import load_solvers
+from rsopt.solvers.rhc import PRESETS, RHCParams, RHCPolicy, preset
+from rsopt.solvers.subproblem import RewardMode, Solution, Subproblem, SubproblemSolver, SubproblemTooLarge
 
 VALUE_RTOL = 1e-7
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from rsopt.core.tolerance import tolerance
-from solvers.subproblem import (
+from rsopt.solvers.subproblem import (
     RewardMode,
     Solution,
     Subproblem,
@@ -35,7 +35,7 @@ class EnumerationSolver:
     ----------
     limit
         Largest number of joint choices ``Π_j (|S_j| + 1)`` to enumerate; larger subproblems raise
-        :class:`~solvers.subproblem.SubproblemTooLarge`.
+        :class:`~rsopt.solvers.subproblem.SubproblemTooLarge`.
     """
 
     name = "enum"

@@ -32,7 +32,7 @@ import scipy.sparse as sp
 
 from rsopt.core.native import start_highs_quietly
 from rsopt.core.status import SolveStatus
-from solvers.subproblem import (
+from rsopt.solvers.subproblem import (
     RewardMode,
     Solution,
     Subproblem,

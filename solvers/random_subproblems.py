@@ -27,7 +27,7 @@ import numpy as np
 
 from rsopt.core.errors import InputError
 from rsopt.experiment.files import atomic_path
-from solvers.subproblem import RewardMode, Subproblem
+from rsopt.solvers.subproblem import RewardMode, Subproblem
 
 #: An option as ``(kind, passenger, r, F, tau)``: kind 0 = drop, 1 = pick.
 Option = tuple[int, int, float, float, float]
@@ -175,7 +175,7 @@ def fleet_subproblem(
     With ``deadlines`` every waiting passenger has a pickup deadline and every rider a drop-off slack
     (both uniform in 0-300 s from now); a pickup is an option only if ``τ̂`` is within its passenger's
     deadline and within the least slack of the vehicle's riders (the time it leaves them), as rhc's
-    admissible targets are (:mod:`solvers.rhc.context`); drops always stay. Without it the draws are
+    admissible targets are (:mod:`rsopt.solvers.rhc.context`); drops always stay. Without it the draws are
     those of before, number for number.
     """
     if n_vehicles < 1:

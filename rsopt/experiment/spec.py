@@ -124,7 +124,7 @@ def _times_digest(path: str) -> str:
 
 
 #: How a user's trips are read (``rsopt run --trips-kind``, ``--zone-rule``, ``--zone-seed``;
-#: ``instances.tlc.match_trips``): part of the instance, so of its runs' keys when given.
+#: ``rsopt.instances.tlc.match_trips``): part of the instance, so of its runs' keys when given.
 READING_KEYS = ("trips_kind", "zone_rule", "zone_seed", "trips_window")
 #: Their defaults: a setting at its default is not recorded, so that the keys of runs on files read as
 #: before stay what they were.

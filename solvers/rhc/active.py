@@ -1,6 +1,6 @@
 """Step 2c of Algorithm 1: the active target sets ``S_j`` (eq. 18, A6, A12), one vehicle at a time.
 
-This is the reference form; :func:`solvers.rhc.fast.active_pairs` computes the same sets for all
+This is the reference form; :func:`rsopt.solvers.rhc.fast.active_pairs` computes the same sets for all
 vehicles at once.
 """
 
@@ -14,9 +14,9 @@ import numpy as np
 from rsopt.core.model import Stop, StopKind
 from rsopt.core.network import Point
 from rsopt.core.tolerance import tolerance, tolerances
-from solvers.rhc.context import DROP, PICK, Context, Target, point_ends
-from solvers.rhc.horizon import ZERO_M, horizon_points, out_degrees
-from solvers.rhc.values import own_drop_values, point_terms, point_values
+from rsopt.solvers.rhc.context import DROP, PICK, Context, Target, point_ends
+from rsopt.solvers.rhc.horizon import ZERO_M, horizon_points, out_degrees
+from rsopt.solvers.rhc.values import own_drop_values, point_terms, point_values
 
 ROW_CHUNK = 2_000_000  # matrix cells per chunk when scoring horizon points (bounds memory at 1,000 vehicles)
 

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 from rsopt.core.model import Objective, StateView
-from solvers.rhc.context import Context, make_context
-from solvers.rhc.fast import build_fast
-from solvers.rhc.info import BuildInfo
-from solvers.rhc.params import RHCParams
-from solvers.rhc.reference import build_reference
-from solvers.subproblem import Subproblem
+from rsopt.solvers.rhc.context import Context, make_context
+from rsopt.solvers.rhc.fast import build_fast
+from rsopt.solvers.rhc.info import BuildInfo
+from rsopt.solvers.rhc.params import RHCParams
+from rsopt.solvers.rhc.reference import build_reference
+from rsopt.solvers.subproblem import Subproblem
 
 
 def build_subproblem(
@@ -22,21 +22,21 @@ def build_subproblem(
 ) -> tuple[Subproblem, BuildInfo]:
     """Algorithm 1, steps 1-4: the subproblem of the full solve at ``state.time`` (docs/formulation.md, steps 1-4).
 
-    By default the vectorized fast path (:func:`~solvers.rhc.fast.build_fast`) computes it;
-    ``reference`` runs the straightforward steps (:func:`~solvers.rhc.reference.build_reference`)
+    By default the vectorized fast path (:func:`~rsopt.solvers.rhc.fast.build_fast`) computes it;
+    ``reference`` runs the straightforward steps (:func:`~rsopt.solvers.rhc.reference.build_reference`)
     instead. The equivalence tests compare the two: the same subproblem, bit for bit.
 
     Parameters
     ----------
     ctx
-        The state's tables, when the caller has made them already (:func:`~solvers.rhc.context.make_context`).
+        The state's tables, when the caller has made them already (:func:`~rsopt.solvers.rhc.context.make_context`).
     deadlines
         Plan to the passengers' deadlines (the run's service limits are active): the targets are
-        restricted where the tables are made (:mod:`solvers.rhc.context`); ignored with ``ctx``.
+        restricted where the tables are made (:mod:`rsopt.solvers.rhc.context`); ignored with ``ctx``.
 
     Returns
     -------
-    The :class:`~solvers.subproblem.Subproblem` (pairs in canonical order) and a :class:`BuildInfo`
+    The :class:`~rsopt.solvers.subproblem.Subproblem` (pairs in canonical order) and a :class:`BuildInfo`
     with ``H_k``, the sets ``Φ_j``, ``F_j``, ``S_j``, ``T_{k,j}`` and every pair's simulated future route.
     """
     ctx = make_context(state, params, objective, deadlines=deadlines) if ctx is None else ctx

@@ -2,8 +2,8 @@
 
 Targets are addressed by rows of two tables: the waiting passengers (``pick``, ascending id) and the
 onboard passengers (``drop``, ascending ``(vehicle, id)``). Distances between those points are
-tabulated once per epoch with numpy (:func:`make_context`); the steps (:mod:`solvers.rhc.horizon`,
-:mod:`~solvers.rhc.values`, :mod:`~solvers.rhc.active`, :mod:`~solvers.rhc.routes`) read them.
+tabulated once per epoch with numpy (:func:`make_context`); the steps (:mod:`rsopt.solvers.rhc.horizon`,
+:mod:`~rsopt.solvers.rhc.values`, :mod:`~rsopt.solvers.rhc.active`, :mod:`~rsopt.solvers.rhc.routes`) read them.
 
 Service guarantees (``make_context(..., deadlines=True)``, when the run's limits are active) are applied
 here, once, so that both builds and every solver see the same restricted subproblem:
@@ -21,7 +21,7 @@ here, once, so that both builds and every solver see the same restricted subprob
   ``S_j``, the threshold rule, ``B_l`` or the ranks, so ``T_{k,j}`` holds only pickups its vehicle can
   make in time;
 - ``pick_deadline`` makes a pickup that a simulated future route would reach late ineligible there
-  (:func:`~solvers.rhc.routes.future_route`): it contributes nothing to ``F``.
+  (:func:`~rsopt.solvers.rhc.routes.future_route`): it contributes nothing to ``F``.
 
 Without deadlines nothing of this runs and the tables are what they were.
 """
@@ -37,7 +37,7 @@ import numpy as np
 from rsopt.core.errors import InputError
 from rsopt.core.model import Objective, StateView, Stop, StopKind, VehicleView
 from rsopt.core.network import Point, RoadNetwork
-from solvers.rhc.params import RHCParams
+from rsopt.solvers.rhc.params import RHCParams
 
 DROP, PICK = 0, 1  # target kinds; their order is the canonical key order (formulation.md, Conventions)
 

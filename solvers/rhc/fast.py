@@ -1,18 +1,18 @@
-"""The fast path of the RHC build: the subproblem of :func:`solvers.rhc.reference.build_reference`, from arrays.
+"""The fast path of the RHC build: the subproblem of :func:`rsopt.solvers.rhc.reference.build_reference`, from arrays.
 
-:mod:`solvers.rhc.reference` spells Algorithm 1 out step by step, one vehicle and one target at a time;
+:mod:`rsopt.solvers.rhc.reference` spells Algorithm 1 out step by step, one vehicle and one target at a time;
 it is the reference. This module computes the same subproblem, bit for bit, with the per-vehicle and
 per-pair Python loops replaced by array operations over all vehicles, points and pairs at once:
 
 - the horizon points of a vehicle whose ball ends on its own edge (most of them, since ``H_k`` is
   the least travel time to any target) are computed for all such vehicles together; the others go
-  through :func:`~solvers.rhc.horizon.horizon_points`;
+  through :func:`~rsopt.solvers.rhc.horizon.horizon_points`;
 - the active target sets are integer codes ``(vehicle, kind, row)``; their union, order and the
   fallback are sorts and masks, not Python sets of tuples;
 - ``r``, ``τ̂``, the held-pickup charges and the idle options are computed for every pair at once,
   with the same floating-point operations in the same order as the scalar reference;
 - a pair whose future set holds nothing besides its own target has ``F = 0`` without a walk; only
-  the others walk :func:`~solvers.rhc.routes.future_route`;
+  the others walk :func:`~rsopt.solvers.rhc.routes.future_route`;
 - what only logs and tests read (the sets by vehicle id, the routes, the points as
   :class:`~rsopt.core.network.Point`) is assembled on first access.
 
@@ -30,14 +30,14 @@ import numpy as np
 from rsopt.core.model import Stop
 from rsopt.core.network import Point
 from rsopt.core.tolerance import tolerances
-from solvers.rhc.active import ROW_CHUNK
-from solvers.rhc.context import DEADLINE_TOL_S, DROP, PICK, Context, Target, ends_of
-from solvers.rhc.horizon import ZERO_M, out_degrees, planning_horizon
-from solvers.rhc.info import BuildInfo
-from solvers.rhc.params import RHCParams
-from solvers.rhc.routes import RouteStep, future_owner, priority_ranks
-from solvers.rhc.values import own_drop_values, point_terms, point_values
-from solvers.subproblem import Subproblem
+from rsopt.solvers.rhc.active import ROW_CHUNK
+from rsopt.solvers.rhc.context import DEADLINE_TOL_S, DROP, PICK, Context, Target, ends_of
+from rsopt.solvers.rhc.horizon import ZERO_M, out_degrees, planning_horizon
+from rsopt.solvers.rhc.info import BuildInfo
+from rsopt.solvers.rhc.params import RHCParams
+from rsopt.solvers.rhc.routes import RouteStep, future_owner, priority_ranks
+from rsopt.solvers.rhc.values import own_drop_values, point_terms, point_values
+from rsopt.solvers.subproblem import Subproblem
 
 _SNAP = 1e-9  # meters: rsopt.core.network's snap of an offset to the junction at an edge end
 
@@ -48,7 +48,7 @@ class ActivePairs:
     Pairs are in the canonical order: by vehicle index, drops before picks, rows ascending (rows
     ascend with passenger id within a vehicle's drops and among the waiting). ``points`` and ``raw``
     are kept as arrays too and listed per vehicle on first access, as
-    :class:`~solvers.rhc.active.ActiveSets` lists them.
+    :class:`~rsopt.solvers.rhc.active.ActiveSets` lists them.
     """
 
     def __init__(self, ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.ndarray,
@@ -106,7 +106,7 @@ def horizon_point_arrays(ctx: Context, H: float, need: np.ndarray) -> tuple[np.n
     """The horizon points of the vehicles ``need`` (ascending indices) as arrays, grouped by vehicle.
 
     Returns ``(owner, node, edge, offset)``; each vehicle's points in the order of
-    :func:`~solvers.rhc.horizon.horizon_points`. Vehicles whose ball ends on their own edge get the
+    :func:`~rsopt.solvers.rhc.horizon.horizon_points`. Vehicles whose ball ends on their own edge get the
     one point ahead at once; a radius that is not positive and finite gives the vehicle's position.
     """
     net = ctx.net
@@ -143,7 +143,7 @@ def horizon_point_arrays(ctx: Context, H: float, need: np.ndarray) -> tuple[np.n
 
 
 def _frontiers(ctx: Context, ks: np.ndarray, radius: np.ndarray, tol: np.ndarray) -> tuple[np.ndarray, ...]:
-    """:func:`~solvers.rhc.horizon.horizon_points` of the vehicles ``ks`` whose ball leaves their edge, together.
+    """:func:`~rsopt.solvers.rhc.horizon.horizon_points` of the vehicles ``ks`` whose ball leaves their edge, together.
 
     Junctions at distance ``radius`` (within ``tol``), the point of every edge the frontier crosses
     (snapped as :meth:`~rsopt.core.network.RoadNetwork.edge_point` snaps), dead ends inside the ball;
@@ -192,7 +192,7 @@ def _frontiers(ctx: Context, ks: np.ndarray, radius: np.ndarray, tol: np.ndarray
 
 # ============================================================================ active target sets
 def active_pairs(ctx: Context, H: float, *, sticky: bool, own_drop: bool) -> ActivePairs:
-    """:func:`~solvers.rhc.active.active_targets`, for all vehicles at once."""
+    """:func:`~rsopt.solvers.rhc.active.active_targets`, for all vehicles at once."""
     a, w, o = ctx.n_vehicles, ctx.n_waiting, len(ctx.onb_id)
     codes = PairCodes(ctx)
     empty = np.zeros(0, dtype=np.int64)
@@ -297,7 +297,7 @@ def score_points(ctx: Context, H: float, pts: tuple[np.ndarray, ...], codes: Pai
 
 
 def _ties(m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, codes: PairCodes) -> np.ndarray:
-    """Codes of the targets within the tie tolerance of each row's maximum (as ``solvers.rhc.active`` keeps them)."""
+    """Codes of the targets within the tie tolerance of each row's maximum (as ``active`` keeps them)."""
     if m.shape[1] == 0:
         return np.zeros(0, dtype=np.int64)
     best = m.max(axis=1)
@@ -313,14 +313,14 @@ def _ties(m: np.ndarray, fv: np.ndarray, cmax: int, orow: np.ndarray, codes: Pai
 
 # ============================================================================ the subproblem
 def _discounts(delta: np.ndarray, length: float) -> np.ndarray:
-    """``λ(Δ)`` elementwise, with :func:`math.exp` as the scalar :func:`~solvers.rhc.values.discount`."""
+    """``λ(Δ)`` elementwise, with :func:`math.exp` as the scalar :func:`~rsopt.solvers.rhc.values.discount`."""
     if math.isinf(length):
         return np.ones(len(delta))
     return np.array([math.exp(-d / length) for d in delta.tolist()], dtype=np.float64)
 
 
 def build_fast(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
-    """:func:`~solvers.rhc.reference.build_reference` on a context, vectorized; the same subproblem bit for bit."""
+    """:func:`~rsopt.solvers.rhc.reference.build_reference` on a context, vectorized, bit for bit."""
     H = planning_horizon(ctx)
     act = active_pairs(ctx, H, sticky=params.sticky_target, own_drop=params.loaded_never_idle)
     ranks, _ = priority_ranks(ctx, params.b, params.gamma)
@@ -394,11 +394,11 @@ _Step = tuple[Target, float, int, float, float]  # a route step: target, τ, loa
 
 def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.ndarray, tau0: np.ndarray,
                 futures: dict[int, tuple[Target, ...]]) -> tuple[np.ndarray, list[list[_Step]]]:
-    """:func:`~solvers.rhc.routes.future_route` of many pairs at once, one route step for all per round.
+    """:func:`~rsopt.solvers.rhc.routes.future_route` of many pairs at once, one route step for all per round.
 
     Each round scores, for every pair still under way with two or more eligible targets, every
     eligible target's ``V̄`` in the simulated state (the same operations in the same order as the
-    scalar :func:`~solvers.rhc.values.simulated_vbar`, elementwise), takes the argmax (ties within the
+    scalar :func:`~rsopt.solvers.rhc.values.simulated_vbar`, elementwise), takes the argmax (ties within the
     tolerance: the lowest canonical key), and moves. ``tau0`` is each pair's ``τ̂``. Returns ``F`` and
     the steps per pair.
     """
@@ -526,7 +526,7 @@ def _late_picks(ctx: Context, cand: np.ndarray, pos_k: np.ndarray, pos_r: np.nda
     """Of the route entries ``cand`` (pickups), those the pair would reach after the pickup deadline.
 
     The same arithmetic as the scalar walk's test (``τ + d/v`` against the deadline plus
-    :data:`~solvers.rhc.context.DEADLINE_TOL_S`), elementwise.
+    :data:`~rsopt.solvers.rhc.context.DEADLINE_TOL_S`), elementwise.
     """
     c, e = np.nonzero(cand)
     late = np.zeros(cand.shape, dtype=bool)
@@ -552,7 +552,7 @@ def future_lists(ctx: Context, owner: np.ndarray, vehicles: np.ndarray) -> dict[
 
 
 def _held_charges(ctx: Context, owner: np.ndarray) -> np.ndarray:
-    """:func:`~solvers.rhc.routes.held_pickup_charges`' charge, from the owners of the waiting rows."""
+    """:func:`~rsopt.solvers.rhc.routes.held_pickup_charges`' charge, from the owners of the waiting rows."""
     charge = np.zeros(ctx.n_waiting)
     rows = np.flatnonzero(owner >= 0)
     if len(rows):

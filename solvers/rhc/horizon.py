@@ -12,7 +12,7 @@ import numpy as np
 
 from rsopt.core.network import Point, RoadNetwork
 from rsopt.core.tolerance import tolerance
-from solvers.rhc.context import Context
+from rsopt.solvers.rhc.context import Context
 
 #: Meters: a target closer than this to a vehicle is "at" the vehicle (A6).
 ZERO_M = 1e-9

@@ -10,9 +10,9 @@ import numpy as np
 
 from rsopt.core.model import Stop
 from rsopt.core.network import Point
-from solvers.rhc.active import ActiveSets
-from solvers.rhc.context import Context, Target
-from solvers.rhc.routes import RouteStep
+from rsopt.solvers.rhc.active import ActiveSets
+from rsopt.solvers.rhc.context import Context, Target
+from rsopt.solvers.rhc.routes import RouteStep
 
 _Routes = dict[tuple[int, Stop], tuple[RouteStep, ...]]
 

@@ -17,7 +17,7 @@ from rsopt.core.errors import InputError
 from rsopt.core.model import Objective
 from rsopt.core.network import RoadNetwork
 from rsopt.core.params import check_range
-from solvers.subproblem import RewardMode
+from rsopt.solvers.subproblem import RewardMode
 
 DISCOUNT_MODES = ("exp", "none")
 

@@ -1,20 +1,20 @@
 """The event-driven RHC dispatch policy of Chen & Cassandras (paper §IV; docs/formulation.md).
 
 At every decision epoch the policy either runs the threshold rule (a batch of new requests only,
-eq. 28) or the full solve: build the subproblem of Algorithm 1 (:mod:`solvers.rhc.build`), solve it
+eq. 28) or the full solve: build the subproblem of Algorithm 1 (:mod:`rsopt.solvers.rhc.build`), solve it
 exactly with a registered subproblem solver, and send every vehicle whose target changes a plan of
 length 0 (IDLE) or 1, asking for a wake-up at ``t_k + H_k`` (A5).
 
 Six methods are registered, two presets of parameters times three solvers: ``rhc``, ``rhc-enum``,
-``rhc-milp`` run the chosen readings (:data:`~solvers.rhc.params.CHOSEN`), ``rhc-paper``,
-``rhc-paper-enum``, ``rhc-paper-milp`` the literal ones (:data:`~solvers.rhc.params.PAPER`,
+``rhc-milp`` run the chosen readings (:data:`~rsopt.solvers.rhc.params.CHOSEN`), ``rhc-paper``,
+``rhc-paper-enum``, ``rhc-paper-milp`` the literal ones (:data:`~rsopt.solvers.rhc.params.PAPER`,
 ``RHCParams()``); ``-enum`` is the paper's enumeration, ``-milp`` cvxpy + HiGHS, the plain name the
 exact assignment solver. Within a preset they differ only in the solver, so they take the same
 decisions (the tests check it with ``lexmin``). Overrides apply on top of the preset.
 
 Service guarantees (``setup.limits.active``; docs/formulation.md, "Service guarantees"). Every epoch,
 full solve or threshold rule, tabulates the state with the passengers' deadlines
-(:func:`~solvers.rhc.context.make_context` with ``deadlines``), which does three things once for all
+(:func:`~rsopt.solvers.rhc.context.make_context` with ``deadlines``), which does three things once for all
 solvers: (1) a waiting passenger that no vehicle in service can reach by its pickup deadline even in the
 best case (a vehicle with a free seat driving straight to it, a full one after its nearest drop-off) is
 rejected in that decision (``Decision.reject``, reason "method") and leaves the tables; (2) a pickup is
@@ -54,13 +54,13 @@ from rsopt.core.model import (
 )
 from rsopt.core.params import as_dict, configure
 from rsopt.core.status import SolveStatus
-from solvers.registry import load_solvers
-from solvers.rhc.build import build_subproblem
-from solvers.rhc.context import FleetTable, make_context
-from solvers.rhc.horizon import wake_horizon
-from solvers.rhc.params import CHOSEN, PAPER, RHCParams
-from solvers.rhc.threshold import threshold_rule
-from solvers.subproblem import Solution, SubproblemSolver
+from rsopt.solvers.registry import load_solvers
+from rsopt.solvers.rhc.build import build_subproblem
+from rsopt.solvers.rhc.context import FleetTable, make_context
+from rsopt.solvers.rhc.horizon import wake_horizon
+from rsopt.solvers.rhc.params import CHOSEN, PAPER, RHCParams
+from rsopt.solvers.rhc.threshold import threshold_rule
+from rsopt.solvers.subproblem import Solution, SubproblemSolver
 
 log = logging.getLogger(__name__)
 
@@ -85,12 +85,12 @@ class RHCPolicy:
         Controller parameters; defaults to :class:`RHCParams` ().
     solver
         Name of a registered subproblem solver (``"enum"``, ``"milp"``, ``"fast"``) or a solver
-        object implementing :class:`~solvers.subproblem.SubproblemSolver`.
+        object implementing :class:`~rsopt.solvers.subproblem.SubproblemSolver`.
     name
         The method name the policy reports (default: from the solver, ``rhc``, ``rhc-enum``, ...).
     reference
         Build subproblems with the straightforward implementation instead of the fast path
-        (:func:`~solvers.rhc.reference.build_reference`); same decisions, slower. For the equivalence
+        (:func:`~rsopt.solvers.rhc.reference.build_reference`); same decisions, slower. For the equivalence
         tests and ``benchmarks/bench_scale.py``; not a controller parameter, so not recorded.
     """
 
@@ -313,7 +313,7 @@ def _make(method: str, base: RHCParams, solver: str, overrides: dict[str, Any]) 
 
 
 def make_rhc(**overrides: Any) -> RHCPolicy:
-    """``rhc``: the chosen readings (:data:`~solvers.rhc.params.CHOSEN`), exact assignment solver."""
+    """``rhc``: the chosen readings (:data:`~rsopt.solvers.rhc.params.CHOSEN`), exact assignment solver."""
     return _make("rhc", CHOSEN, "fast", overrides)
 
 
@@ -328,7 +328,7 @@ def make_rhc_milp(**overrides: Any) -> RHCPolicy:
 
 
 def make_rhc_paper(**overrides: Any) -> RHCPolicy:
-    """``rhc-paper``: the literal readings (:data:`~solvers.rhc.params.PAPER`), assignment solver."""
+    """``rhc-paper``: the literal readings (:data:`~rsopt.solvers.rhc.params.PAPER`), assignment solver."""
     return _make("rhc-paper", PAPER, "fast", overrides)
 
 

@@ -1,9 +1,9 @@
 """The reference build of the per-event subproblem: Algorithm 1, steps 1-4, one vehicle and one target at a time.
 
-It spells out the steps of :mod:`solvers.rhc.horizon`, :mod:`~solvers.rhc.active`,
-:mod:`~solvers.rhc.routes` and :mod:`~solvers.rhc.values` in their scalar form; :mod:`solvers.rhc.fast`
-computes the same subproblem, bit for bit, from arrays, and :func:`solvers.rhc.build.build_subproblem`
-chooses between them.
+It spells out the steps of :mod:`rsopt.solvers.rhc.horizon`, :mod:`~rsopt.solvers.rhc.active`,
+:mod:`~rsopt.solvers.rhc.routes` and :mod:`~rsopt.solvers.rhc.values` in their scalar form;
+:mod:`rsopt.solvers.rhc.fast` computes the same subproblem, bit for bit, from arrays, and
+:func:`rsopt.solvers.rhc.build.build_subproblem` chooses between them.
 """
 
 from __future__ import annotations
@@ -13,14 +13,14 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from rsopt.core.model import Stop
-from solvers.rhc.active import active_targets
-from solvers.rhc.context import DROP, PICK, Context, Target
-from solvers.rhc.horizon import planning_horizon
-from solvers.rhc.info import BuildInfo
-from solvers.rhc.params import RHCParams
-from solvers.rhc.routes import RouteStep, future_route, future_sets, held_pickup_charges, priority_ranks
-from solvers.rhc.values import discount, immediate_reward
-from solvers.subproblem import Subproblem
+from rsopt.solvers.rhc.active import active_targets
+from rsopt.solvers.rhc.context import DROP, PICK, Context, Target
+from rsopt.solvers.rhc.horizon import planning_horizon
+from rsopt.solvers.rhc.info import BuildInfo
+from rsopt.solvers.rhc.params import RHCParams
+from rsopt.solvers.rhc.routes import RouteStep, future_route, future_sets, held_pickup_charges, priority_ranks
+from rsopt.solvers.rhc.values import discount, immediate_reward
+from rsopt.solvers.subproblem import Subproblem
 
 
 def build_reference(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
@@ -28,7 +28,7 @@ def build_reference(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildI
 
     Returns
     -------
-    The :class:`~solvers.subproblem.Subproblem` (pairs in canonical order) and a :class:`BuildInfo`
+    The :class:`~rsopt.solvers.subproblem.Subproblem` (pairs in canonical order) and a :class:`BuildInfo`
     with ``H_k``, the sets ``Φ_j``, ``F_j``, ``S_j``, ``T_{k,j}`` and every pair's simulated future
     route, all listed by vehicle id up front.
     """

@@ -15,8 +15,8 @@ import numpy as np
 
 from rsopt.core.model import Stop
 from rsopt.core.tolerance import tolerance
-from solvers.rhc.context import DEADLINE_TOL_S, DROP, PICK, Context, Target
-from solvers.rhc.values import discount, simulated_vbar
+from rsopt.solvers.rhc.context import DEADLINE_TOL_S, DROP, PICK, Context, Target
+from rsopt.solvers.rhc.values import discount, simulated_vbar
 
 
 def responsibility(dbar: np.ndarray | float, gamma: float) -> np.ndarray:

@@ -10,8 +10,8 @@ import numpy as np
 
 from rsopt.core.model import Stop, StopKind
 from rsopt.core.tolerance import tolerance
-from solvers.rhc.context import Context
-from solvers.rhc.values import drop_bonus, pick_bonus
+from rsopt.solvers.rhc.context import Context
+from rsopt.solvers.rhc.values import drop_bonus, pick_bonus
 
 
 @dataclass(frozen=True)

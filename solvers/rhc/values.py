@@ -15,7 +15,7 @@ import numpy as np
 
 from rsopt.core.model import Stop, StopKind
 from rsopt.core.network import Point
-from solvers.rhc.context import DROP, PICK, Context, Ends, Target, dist_matrix, dist_pairs, sub_ends
+from rsopt.solvers.rhc.context import DROP, PICK, Context, Ends, Target, dist_matrix, dist_pairs, sub_ends
 
 
 def discount(delta: float, length: float) -> float:
@@ -132,7 +132,7 @@ def simulated_vbar(
     """``V̄`` of target ``h`` for vehicle index ``k``, ``d_to`` meters away at time ``t``, in a simulated state.
 
     The state is the vehicle's ``load``, its onboard rows ``ob`` and the waiting rows ``removed``
-    from the pool; :func:`~solvers.rhc.routes.future_route` scores its next stop with it.
+    from the pool; :func:`~rsopt.solvers.rhc.routes.future_route` scores its next stop with it.
     """
     kind, row = h
     age = (

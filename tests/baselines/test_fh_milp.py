@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from baselines.fh_milp import (
+from rsopt.baselines.fh_milp import (
     Columns,
     FixedHorizonConfig,
     FixedHorizonMilpPolicy,
@@ -17,7 +17,7 @@ from baselines.fh_milp import (
     incidence,
     solve_columns,
 )
-from baselines.insertion import evaluate, sequence_cost, stop_table
+from rsopt.baselines.insertion import evaluate, sequence_cost, stop_table
 from rsopt.core.errors import InputError
 from rsopt.core.model import Event, EventKind, Fleet, Objective, Plan, RunSetup, StateView, Stop
 from rsopt.core.network import RoadNetwork, grid_network

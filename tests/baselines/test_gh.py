@@ -8,8 +8,8 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 
-from baselines.gh import GreedyInsertionConfig, GreedyInsertionPolicy, best_pick_insertion
-from baselines.insertion import (
+from rsopt.baselines.gh import GreedyInsertionConfig, GreedyInsertionPolicy, best_pick_insertion
+from rsopt.baselines.insertion import (
     cheapest_insertion,
     evaluate,
     fill,
@@ -374,7 +374,7 @@ def test_simulated_runs_hold_invariants(seed: int) -> None:
 
 # ------------------------------------------------------------------------------------- gh-paper (own waiting)
 def gh_paper(net: RoadNetwork) -> GreedyInsertionPolicy:
-    from baselines.gh import make_gh_paper
+    from rsopt.baselines.gh import make_gh_paper
 
     pol = make_gh_paper()
     pol.start(RunSetup(net, Fleet([4, 4], [1.0, 1.0], (node_point(0), node_point(0))), ORACLE))

@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from baselines.gh import GreedyInsertionPolicy, best_pick_insertion, make_gh, make_gh_paper
-from baselines.insertion import insertion_deadlines, insertion_deltas, stop_table
-from baselines.nearest import NearestPolicy
+from rsopt.baselines.gh import GreedyInsertionPolicy, best_pick_insertion, make_gh, make_gh_paper
+from rsopt.baselines.insertion import insertion_deadlines, insertion_deltas, stop_table
+from rsopt.baselines.nearest import NearestPolicy
 from rsopt.core.metrics import passenger_table
 from rsopt.core.model import (
     Event,

@@ -11,9 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from baselines.fh_milp import FixedHorizonConfig, build_columns
-from baselines.insertion import insert_missing_drops
-from baselines.rtv import RTVParams, build_batch, make_rtv
+from rsopt.baselines.fh_milp import FixedHorizonConfig, build_columns
+from rsopt.baselines.insertion import insert_missing_drops
+from rsopt.baselines.rtv import RTVParams, build_batch, make_rtv
 from rsopt.core.methods import make_policy
 from rsopt.core.metrics import passenger_table
 from rsopt.core.model import Fleet, Objective, PassengerView, RunSetup, ServiceLimits, StateView, Stop
@@ -77,11 +77,11 @@ def test_a_request_whose_deadline_comes_before_the_next_batch_is_rejected_at_its
 
 def test_an_explicit_wait_the_run_contradicts_is_overridden_with_a_warning(caplog: pytest.LogCaptureFixture) -> None:
     pol = make_rtv(max_wait_s=60.0)
-    with caplog.at_level(logging.WARNING, logger="baselines.rtv"):
+    with caplog.at_level(logging.WARNING, logger="rsopt.baselines.rtv"):
         pol.start(RunSetup(LINE, FLEET, ORACLE, limits=ServiceLimits(120.0, 600.0)))
     assert "max_wait_s=60 is overridden by the run's limit of 120 s" in caplog.text
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="baselines.rtv"):
+    with caplog.at_level(logging.WARNING, logger="rsopt.baselines.rtv"):
         make_rtv().start(RunSetup(LINE, FLEET, ORACLE, limits=ServiceLimits(120.0, 600.0)))
     assert caplog.text == ""
 

@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from baselines.rtv import RTVParams, RTVPolicy, build_batch, greedy, make_rtv, rebalance, solve_ilp, trip_table
-from baselines.rtv_trips import VehicleTrips, batch_limits, drop_list, rr_edges, rv_candidates, vehicle_trips
+from rsopt.baselines.rtv import RTVParams, RTVPolicy, build_batch, greedy, make_rtv, rebalance, solve_ilp, trip_table
+from rsopt.baselines.rtv_trips import VehicleTrips, batch_limits, drop_list, rr_edges, rv_candidates, vehicle_trips
 from rsopt.cli import main
 from rsopt.core.errors import InputError
 from rsopt.core.metrics import summarize
@@ -439,7 +439,7 @@ x = cp.Variable(3, boolean=True)
 cp.Problem(cp.Minimize(np.array([1.0, 2.0, 3.0]) @ x), [cp.sum(x) >= 1]).solve(solver=cp.HIGHS)
 from tests.support.insertion import ORACLE
 from tests.support.rtv import random_params, random_state
-from baselines.rtv import build_batch, solve_ilp
+from rsopt.baselines.rtv import build_batch, solve_ilp
 rng = np.random.default_rng(5)
 s = random_state(rng)
 table = build_batch(s, {j: v.plan for j, v in s.vehicles.items()}, ORACLE, random_params(rng)).table

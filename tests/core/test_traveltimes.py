@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import instances  # noqa: F401  (registers the shipped instances)
+from rsopt import instances  # noqa: F401  (registers the shipped instances)
 from rsopt.cli import main
 from rsopt.core.errors import InputError
 from rsopt.core.instances import get_instance

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 
-from baselines.nearest import NearestPolicy
+from rsopt.baselines.nearest import NearestPolicy
 from rsopt.core.errors import InputError, PolicyError
 from rsopt.core.metrics import passenger_table, summarize
 from rsopt.core.model import Decision, Event, EventKind, Fleet, Objective, Plan, Requests, RunSetup, StateView, Stop

@@ -16,7 +16,6 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-import rsopt
 from rsopt import cli_check
 from rsopt.cli import build_parser, main
 from rsopt.core.errors import InputError
@@ -305,7 +304,8 @@ def test_pip_installed_example_passes_rsopt_check_method(tmp_path):
     (Path(site) / "zz-rsopt-test-parent.pth").write_text(
         f"import site; site.addsitedir({sysconfig.get_paths()['purelib']!r})\n")
     subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--no-deps", str(EXAMPLE)], check=True)
-    env = dict(os.environ, PYTHONPATH=str(Path(rsopt.__file__).resolve().parents[1]))  # the rsopt under test
+    # The rsopt under test comes with this environment's site directory (its editable finder or its wheel).
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     proc = subprocess.run([str(python), "-m", "rsopt.cli", "check-method", "closest-first"], capture_output=True,
                           text=True, env=env, cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -11,7 +11,10 @@ import pandas as pd
 import pytest
 from pyproj import Transformer
 
-from instances.demand import (
+from rsopt.core.errors import InputError
+from rsopt.core.network import GeoReference, Point, RoadNetwork, build_network, grid_network
+from rsopt.engines.sumo.netfile import read_sumo_network
+from rsopt.instances.demand import (
     PoissonDemand,
     TlcDemand,
     pair_distances,
@@ -21,12 +24,9 @@ from instances.demand import (
     replay_requests,
     resample_requests,
 )
-from instances.matching import EdgeMatcher, edge_polylines, shape_xy
-from instances.registry import DATA, MIDTOWN_NET, TLC_HEAD, TLC_SAMPLE, TLC_SLICE
-from instances.tlc import COLUMNS, COORDS, match_trips
-from rsopt.core.errors import InputError
-from rsopt.core.network import GeoReference, Point, RoadNetwork, build_network, grid_network
-from rsopt.engines.sumo.netfile import read_sumo_network
+from rsopt.instances.matching import EdgeMatcher, edge_polylines, shape_xy
+from rsopt.instances.registry import DATA, MIDTOWN_NET, TLC_HEAD, TLC_SAMPLE, TLC_SLICE
+from rsopt.instances.tlc import COLUMNS, COORDS, match_trips
 
 UTM18 = "+proj=utm +zone=18 +ellps=WGS84 +datum=WGS84 +units=m +no_defs"
 OFFSET = (-583620.04, -4509691.89)  # midtown's netOffset: the grid sits in Manhattan

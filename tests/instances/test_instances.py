@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import instances
-from instances.registry import DATA, MIDTOWN_NET, START_MARGIN_M, START_MIN_EDGE_M, TLC_HEAD, in_nyc_window
+from rsopt import instances
 from rsopt.core.errors import InputError
+from rsopt.instances.registry import DATA, MIDTOWN_NET, START_MARGIN_M, START_MIN_EDGE_M, TLC_HEAD, in_nyc_window
 
 NAMES = ["aa-downtown", "grid-11", "nyc-10x10", "nyc-midtown"]
 PAPER = {  # the paper's §V: fleet size, measured deliveries

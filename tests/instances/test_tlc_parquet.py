@@ -25,13 +25,13 @@ pq = pytest.importorskip("pyarrow.parquet")
 gpd = pytest.importorskip("geopandas")
 shapely = pytest.importorskip("shapely")
 
-from instances.matching import EdgeMatcher  # noqa: E402
-from instances.registry import DATA, MIDTOWN_NET  # noqa: E402
-from instances.tlc import match_trips, project  # noqa: E402
-from instances.zones import read_zones  # noqa: E402
 from rsopt.core.errors import InputError  # noqa: E402
 from rsopt.core.network import RoadNetwork  # noqa: E402
 from rsopt.engines.sumo.netfile import read_sumo_network  # noqa: E402
+from rsopt.instances.matching import EdgeMatcher  # noqa: E402
+from rsopt.instances.registry import DATA, MIDTOWN_NET  # noqa: E402
+from rsopt.instances.tlc import match_trips, project  # noqa: E402
+from rsopt.instances.zones import read_zones  # noqa: E402
 
 TS = pa.timestamp("us")
 
@@ -77,7 +77,7 @@ def midtown() -> RoadNetwork:
 
 
 def _lonlat(net: RoadNetwork, xy: np.ndarray) -> np.ndarray:
-    """Midtown planar meters to longitude/latitude (the inverse of :func:`instances.tlc.project`)."""
+    """Midtown planar meters to longitude/latitude (the inverse of :func:`rsopt.instances.tlc.project`)."""
     from pyproj import Transformer
 
     assert net.geo is not None
@@ -189,7 +189,7 @@ def test_yellow_of_both_eras_and_green_give_trips(midtown: RoadNetwork, zone_fil
     n = 60
     mids = np.array([[0.0, 0.0]] * n)
     edges = rng.choice(midtown.n_edges, size=(n, 2))
-    from instances.matching import shape_xy
+    from rsopt.instances.matching import shape_xy
 
     pts = [np.array([shape_xy(midtown, int(e), float(midtown.edge_length[e]) / 2) for e in edges[:, k]])
            for k in (0, 1)]
@@ -304,9 +304,9 @@ def test_each_bad_input_is_one_line(midtown: RoadNetwork, zone_files: dict[str, 
 _MEASURE = """
 import json, resource, sys, time, tracemalloc
 import pyarrow as pa
-from instances.registry import DATA, MIDTOWN_NET
-from instances.tlc import match_trips
-from instances.zones import read_zones
+from rsopt.instances.registry import DATA, MIDTOWN_NET
+from rsopt.instances.tlc import match_trips
+from rsopt.instances.zones import read_zones
 from rsopt.engines.sumo.netfile import read_sumo_network
 net = read_sumo_network(DATA / MIDTOWN_NET, name="nyc-midtown")
 zones = read_zones(sys.argv[2], net)
@@ -449,7 +449,7 @@ def test_each_kind_gives_a_run(kind: str, midtown: RoadNetwork, zone_files: dict
     rng = np.random.default_rng(2)
     t = _zone_trips(60, rng)
     if kind == "yellow-2016":
-        from instances.matching import shape_xy
+        from rsopt.instances.matching import shape_xy
 
         edges = rng.choice(midtown.n_edges, size=(60, 2))
         ends = [_lonlat(midtown, np.array([shape_xy(midtown, int(e), float(midtown.edge_length[e]) / 2)

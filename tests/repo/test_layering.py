@@ -7,6 +7,7 @@ a lazy import cannot hide a cycle) and checked against the levels below, lowest 
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 import networkx as nx
@@ -14,7 +15,17 @@ import pytest
 
 from tests.support.paths import ROOT
 
-PACKAGES = ("rsopt", "solvers", "baselines", "instances")
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+#: Import name -> folder of each top package: rsopt, and the folders pyproject.toml maps into it.
+SETUPTOOLS = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+FOLDERS = {"rsopt": "rsopt", **SETUPTOOLS["package-dir"]}
+PACKAGES = tuple(FOLDERS)
+#: The method and instance packages, found by rsopt through entry points.
+PLUGINS = ("rsopt.solvers", "rsopt.baselines", "rsopt.instances")
 
 #: Levels, lowest first: a module may import its own level and the levels below, never above.
 LEVELS = [
@@ -22,12 +33,12 @@ LEVELS = [
     ("rsopt.engines",),
     ("rsopt.experiment",),
     ("rsopt.cli", "rsopt.cli_check", "rsopt.cli_replay", "rsopt.launch"),
-    ("solvers", "baselines", "instances"),
+    PLUGINS,
 ]
 
 
-def _module(path: Path) -> str:
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+def _module(pkg: str, path: Path) -> str:
+    parts = [pkg, *path.relative_to(ROOT / FOLDERS[pkg]).with_suffix("").parts]
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
@@ -37,8 +48,8 @@ def _imports() -> dict[str, set[str]]:
     """Each module of the packages and the modules of the packages it imports."""
     out: dict[str, set[str]] = {}
     for pkg in PACKAGES:
-        for path in sorted((ROOT / pkg).rglob("*.py")):
-            name = _module(path)
+        for path in sorted((ROOT / FOLDERS[pkg]).rglob("*.py")):
+            name = _module(pkg, path)
             found: set[str] = set()
             for node in ast.walk(ast.parse(path.read_text(), str(path))):
                 if isinstance(node, ast.Import):
@@ -46,7 +57,7 @@ def _imports() -> dict[str, set[str]]:
                 elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
                     found.add(node.module)
                     found.update(f"{node.module}.{a.name}" for a in node.names)
-            out[name] = {m for m in found if m.split(".")[0] in PACKAGES}
+            out[name] = {m for m in found if m.split(".")[0] == "rsopt"}
     return out
 
 
@@ -86,18 +97,22 @@ def test_no_upward_import() -> None:
 
 def test_rsopt_never_imports_the_method_and_instance_packages() -> None:
     """rsopt finds methods, engines and instances through entry points, never by import."""
-    bad = sorted({f"{m} -> {t}" for m, ts in IMPORTS.items() if m.startswith("rsopt")
-                  for t in ts if t.split(".")[0] != "rsopt"})
+    bad = sorted({f"{m} -> {t}" for m, ts in IMPORTS.items() if not _plugin(m) for t in ts if _plugin(t)})
     assert not bad
 
 
-@pytest.mark.parametrize("pair", [("solvers", "baselines"), ("baselines", "solvers"), ("instances", "solvers"),
-                                  ("instances", "baselines")], ids="->".join)
+def _plugin(module: str) -> str | None:
+    """The method or instance package a module belongs to, or None for rsopt's own."""
+    return next((p for p in PLUGINS if module == p or module.startswith(p + ".")), None)
+
+
+@pytest.mark.parametrize("pair", [("rsopt.solvers", "rsopt.baselines"), ("rsopt.baselines", "rsopt.solvers"),
+                                  ("rsopt.instances", "rsopt.solvers"), ("rsopt.instances", "rsopt.baselines")],
+                         ids=lambda pair: "->".join(p.rpartition(".")[2] for p in pair))
 def test_the_top_packages_do_not_import_each_other(pair: tuple[str, str]) -> None:
     """Methods and instances depend on rsopt alone, not on each other."""
     a, b = pair
-    bad = sorted({f"{m} -> {t}" for m, ts in IMPORTS.items() if m.split(".")[0] == a
-                  for t in ts if t.split(".")[0] == b})
+    bad = sorted({f"{m} -> {t}" for m, ts in IMPORTS.items() if _plugin(m) == a for t in ts if _plugin(t) == b})
     assert not bad
 
 

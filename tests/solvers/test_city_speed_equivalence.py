@@ -2,7 +2,7 @@
 
 Two caches make a decision at city scale cost what changed rather than the whole fleet: the engine hands
 a standing vehicle's unchanged :class:`~rsopt.core.model.VehicleView` again (the very object), and RHC's
-:class:`~solvers.rhc.context.FleetTable` re-reads only the vehicles whose view is a new object. Here every
+:class:`~rsopt.solvers.rhc.context.FleetTable` re-reads only the vehicles whose view is a new object. Here every
 decision of whole runs (with and without service limits) compares the engine's view with one built without
 the cache, and the context made with the kept table with a fresh one; and a table updated through random
 changes of a fleet equals a table read once.
@@ -16,14 +16,14 @@ import random
 import numpy as np
 import pytest
 
-import instances
+from rsopt import instances
 from rsopt.core.metrics import passenger_table
 from rsopt.core.model import NO_LIMITS, Objective, ServiceLimits, StateView, Stop, VehicleView
 from rsopt.core.network import Point
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import Simulator
-from solvers.rhc import CHOSEN, make_rhc
-from solvers.rhc.context import Context, FleetTable, make_context
+from rsopt.solvers.rhc import CHOSEN, make_rhc
+from rsopt.solvers.rhc.context import Context, FleetTable, make_context
 
 OBJ = Objective()
 

@@ -8,8 +8,8 @@ import pytest
 
 from rsopt.cli import main
 from rsopt.core.errors import InputError
-from solvers.crosscheck import crosscheck_params
-from solvers.rhc import CHOSEN, PAPER
+from rsopt.solvers.crosscheck import crosscheck_params
+from rsopt.solvers.rhc import CHOSEN, PAPER
 
 
 def test_params_on_top_of_a_preset() -> None:

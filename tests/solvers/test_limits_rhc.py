@@ -34,12 +34,12 @@ from rsopt.core.network import grid_network, node_point
 from rsopt.core.records import RunResult, StopRule
 from rsopt.engines.conformance import Scenario, conformance_grid, grid_scenario, run_scenario
 from rsopt.engines.ledger import BY_METHOD
-from solvers.random_subproblems import fleet_subproblem
-from solvers.registry import load_solvers
-from solvers.rhc import CHOSEN, PAPER, make_rhc, make_rhc_enum, make_rhc_milp, make_rhc_paper
-from solvers.rhc.build import build_subproblem
-from solvers.rhc.context import DEADLINE_TOL_S, PICK
-from solvers.subproblem import Subproblem
+from rsopt.solvers.random_subproblems import fleet_subproblem
+from rsopt.solvers.registry import load_solvers
+from rsopt.solvers.rhc import CHOSEN, PAPER, make_rhc, make_rhc_enum, make_rhc_milp, make_rhc_paper
+from rsopt.solvers.rhc.build import build_subproblem
+from rsopt.solvers.rhc.context import DEADLINE_TOL_S, PICK
+from rsopt.solvers.subproblem import Subproblem
 from tests.support.rhc_states import rhc_state
 
 SOLVERS = {name: factory() for name, factory in load_solvers().items()}

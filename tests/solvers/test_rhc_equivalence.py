@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-import instances
+from rsopt import instances
 from rsopt.core.methods import make_policy
 from rsopt.core.metrics import passenger_table
 from rsopt.core.model import Objective
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import simulate
-from solvers.rhc import RHCParams, RHCPolicy
-from solvers.subproblem import RewardMode
+from rsopt.solvers.rhc import RHCParams, RHCPolicy
+from rsopt.solvers.subproblem import RewardMode
 
 
 def _run(instance: str, policy, *, vehicles: int, deliveries: int, seed: int = 1, omega: float = 0.5):

@@ -24,16 +24,16 @@ from rsopt.core.model import (
 from rsopt.core.network import Point, RoadNetwork, node_point
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import simulate
-from solvers.registry import load_solvers
-from solvers.rhc import RHCParams, RHCPolicy
-from solvers.rhc.build import build_subproblem
-from solvers.rhc.context import make_context
-from solvers.rhc.horizon import horizon_points, planning_horizon
-from solvers.rhc.policy import wake_time
-from solvers.rhc.routes import future_sets, priority_ranks, responsibility
-from solvers.rhc.threshold import threshold_rule
-from solvers.rhc.values import total_travel_value
-from solvers.subproblem import RewardMode, SubproblemTooLarge
+from rsopt.solvers.registry import load_solvers
+from rsopt.solvers.rhc import RHCParams, RHCPolicy
+from rsopt.solvers.rhc.build import build_subproblem
+from rsopt.solvers.rhc.context import make_context
+from rsopt.solvers.rhc.horizon import horizon_points, planning_horizon
+from rsopt.solvers.rhc.policy import wake_time
+from rsopt.solvers.rhc.routes import future_sets, priority_ranks, responsibility
+from rsopt.solvers.rhc.threshold import threshold_rule
+from rsopt.solvers.rhc.values import total_travel_value
+from rsopt.solvers.subproblem import RewardMode, SubproblemTooLarge
 from tests.support.rhc_oracles import OBJ, PAR, BruteForce, D, P, line, pair, riding, ring, solve, state, veh, waiting
 
 
@@ -398,7 +398,7 @@ def test_registered_solvers_reproduce_the_oracle_decisions(name: str) -> None:
 )
 def test_methods_are_registered_entry_points(method: str, solver: str) -> None:
     """`rsopt run --method rhc[-paper][-enum|-milp]` builds the RHC policy with its preset and solver."""
-    from solvers.rhc import CHOSEN, PAPER
+    from rsopt.solvers.rhc import CHOSEN, PAPER
 
     pol = make_policy(method)
     assert isinstance(pol, RHCPolicy) and pol.name == method and pol.node_arrival_epochs
@@ -411,7 +411,7 @@ def test_methods_are_registered_entry_points(method: str, solver: str) -> None:
 
 def test_presets() -> None:
     """`rhc-paper` is `RHCParams()` exactly, `rhc` the chosen readings; overrides apply on top of the preset."""
-    from solvers.rhc import CHOSEN, PAPER, preset
+    from rsopt.solvers.rhc import CHOSEN, PAPER, preset
 
     assert PAPER == RHCParams() and preset("rhc-paper") is PAPER and preset("rhc") is CHOSEN
     assert CHOSEN != PAPER

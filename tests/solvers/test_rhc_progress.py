@@ -20,11 +20,11 @@ from rsopt.core.model import Event, EventKind, Fleet, Objective, Requests, RunSe
 from rsopt.core.network import Point, grid_network, node_point
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import simulate
-from solvers.assignment import AssignmentSolver
-from solvers.rhc import CHOSEN, PAPER, RHCPolicy
-from solvers.rhc.build import build_subproblem
-from solvers.rhc.horizon import wake_horizon
-from solvers.subproblem import RewardMode, Solution, Subproblem
+from rsopt.solvers.assignment import AssignmentSolver
+from rsopt.solvers.rhc import CHOSEN, PAPER, RHCPolicy
+from rsopt.solvers.rhc.build import build_subproblem
+from rsopt.solvers.rhc.horizon import wake_horizon
+from rsopt.solvers.subproblem import RewardMode, Solution, Subproblem
 from tests.support.rhc_oracles import OBJ, PAR, P, line, riding, state, veh, waiting
 
 

@@ -16,9 +16,9 @@ from rsopt.core.network import Point, RoadNetwork, grid_network
 from rsopt.core.records import StopRule
 from rsopt.core.tolerance import tolerance
 from rsopt.engines.builtin import simulate
-from solvers.rhc import RHCParams, RHCPolicy
-from solvers.rhc.build import build_subproblem
-from solvers.rhc.routes import responsibility
+from rsopt.solvers.rhc import RHCParams, RHCPolicy
+from rsopt.solvers.rhc.build import build_subproblem
+from rsopt.solvers.rhc.routes import responsibility
 from tests.support.networks import quarter_point
 from tests.support.rhc_states import case_setup, cases
 

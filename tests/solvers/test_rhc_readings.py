@@ -16,11 +16,11 @@ from hypothesis import given, settings
 
 from rsopt.core.errors import InputError
 from rsopt.core.model import Objective, StopKind
-from solvers.registry import load_solvers
-from solvers.rhc import CHOSEN, PAPER, RHCParams
-from solvers.rhc.build import build_subproblem
-from solvers.rhc.context import make_context, mean_ride_m
-from solvers.rhc.values import discount
+from rsopt.solvers.registry import load_solvers
+from rsopt.solvers.rhc import CHOSEN, PAPER, RHCParams
+from rsopt.solvers.rhc.build import build_subproblem
+from rsopt.solvers.rhc.context import make_context, mean_ride_m
+from rsopt.solvers.rhc.values import discount
 from tests.support.rhc_oracles import OBJ, PAR, BruteForce, D, P, line, pair, riding, solve, state, veh, waiting
 from tests.support.rhc_states import case_setup, cases
 
@@ -114,7 +114,7 @@ def test_loaded_vehicle_drives_when_its_pickup_goes_to_another() -> None:
     this one), vehicle 0 must drop passenger 1 rather than stand still."""
     st = _pickup_only_state()
     sp, _ = build_subproblem(st, PAR.replace(loaded_never_idle=True), OBJ)
-    from solvers.subproblem import Subproblem
+    from rsopt.solvers.subproblem import Subproblem
 
     forced = Subproblem(vehicles=sp.vehicles, pair_vehicle=sp.pair_vehicle, pair_kind=sp.pair_kind,
                         pair_passenger=sp.pair_passenger, r=sp.r, F=sp.F, tau=sp.tau, idle=[False, False])

@@ -18,12 +18,12 @@ from rsopt.core.model import Fleet, Requests, StateView, StopKind
 from rsopt.core.network import node_point
 from rsopt.core.records import StopRule
 from rsopt.engines.builtin import simulate
-from solvers.registry import load_solvers
-from solvers.rhc import RHCParams, RHCPolicy
-from solvers.rhc.build import build_subproblem
-from solvers.rhc.context import make_context
-from solvers.rhc.routes import held_pickup_charges
-from solvers.rhc.values import discount
+from rsopt.solvers.registry import load_solvers
+from rsopt.solvers.rhc import RHCParams, RHCPolicy
+from rsopt.solvers.rhc.build import build_subproblem
+from rsopt.solvers.rhc.context import make_context
+from rsopt.solvers.rhc.routes import held_pickup_charges
+from rsopt.solvers.rhc.values import discount
 from tests.support.rhc_oracles import OBJ, PAR, BruteForce, D, P, line, pair, riding, solve, state, veh, waiting
 from tests.support.rhc_states import case_setup, cases
 

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import instances
+from rsopt import instances
 from rsopt.core.errors import InputError
 from rsopt.core.methods import make_policy
 from rsopt.core.metrics import passenger_table
@@ -18,8 +18,8 @@ from rsopt.core.model import Objective, StateView
 from rsopt.core.network import RoadNetwork, grid_network
 from rsopt.core.records import RunResult, StopRule
 from rsopt.engines.builtin import simulate
-from solvers.rhc import CHOSEN, PAPER
-from solvers.rhc.build import build_subproblem
+from rsopt.solvers.rhc import CHOSEN, PAPER
+from rsopt.solvers.rhc.build import build_subproblem
 from tests.support.rhc_states import rhc_state
 
 #: Columns of the decision log that hold wall-clock times (the only ones allowed to differ).

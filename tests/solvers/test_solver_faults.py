@@ -10,15 +10,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import instances
+from rsopt import instances
 from rsopt.cli import main
 from rsopt.core.metrics import passenger_table, summarize
 from rsopt.core.model import Objective
 from rsopt.core.records import RunResult, StopRule
 from rsopt.core.status import SolveStatus
 from rsopt.engines.builtin import simulate
-from solvers.rhc import CHOSEN, RHCPolicy
-from solvers.subproblem import Solution, Subproblem
+from rsopt.solvers.rhc import CHOSEN, RHCPolicy
+from rsopt.solvers.subproblem import Solution, Subproblem
 
 OBJ = Objective()
 
@@ -30,7 +30,7 @@ class FailingSolver:
 
     def __init__(self, status: SolveStatus = SolveStatus.ERROR, exc: Exception | None = None,
                  every: int = 1) -> None:
-        from solvers.registry import load_solvers
+        from rsopt.solvers.registry import load_solvers
 
         self.status, self.exc, self.every, self.calls = status, exc, every, 0
         self.exact = load_solvers()["fast"]()
@@ -61,7 +61,7 @@ def reference() -> RunResult:
 
 
 @pytest.mark.parametrize(("status", "exc"), [
-    (SolveStatus.ERROR, None),  # what a HiGHS time limit maps to (solvers.milp.CvxpyMilpSolver)
+    (SolveStatus.ERROR, None),  # what a HiGHS time limit maps to (rsopt.solvers.milp.CvxpyMilpSolver)
     (SolveStatus.INFEASIBLE, None),
     (SolveStatus.TOO_LARGE, None),
     (SolveStatus.OPTIMAL, RuntimeError("HiGHS crashed")),
@@ -81,7 +81,7 @@ def test_rhc_falls_back_to_the_exact_assignment_path(status: SolveStatus, exc: E
 @pytest.mark.filterwarnings("ignore:Solution may be inaccurate")
 def test_a_highs_time_limit_falls_back(reference: RunResult) -> None:
     """rhc-milp with a HiGHS time limit too short to solve anything: every full solve falls back, same outcomes."""
-    from solvers.milp import CvxpyMilpSolver
+    from rsopt.solvers.milp import CvxpyMilpSolver
 
     res = _run(RHCPolicy(CHOSEN, solver=CvxpyMilpSolver(time_limit=1e-9), name="rhc-milp"))
     pd.testing.assert_frame_equal(_outcomes(res), _outcomes(reference))
@@ -91,9 +91,9 @@ def test_a_highs_time_limit_falls_back(reference: RunResult) -> None:
 
 def test_rhc_keeps_current_targets_when_the_fallback_fails_too(monkeypatch: pytest.MonkeyPatch) -> None:
     """When the fallback also fails the vehicles keep their targets, and the run still goes on to its end."""
-    import solvers.rhc.policy
+    import rsopt.solvers.rhc.policy
 
-    monkeypatch.setattr(solvers.rhc.policy, "_registered_solvers",
+    monkeypatch.setattr(rsopt.solvers.rhc.policy, "_registered_solvers",
                         lambda: {"fast": lambda: FailingSolver(exc=RuntimeError("down"))})
     res = _run(RHCPolicy(CHOSEN, solver=FailingSolver(every=3), name="rhc"), deliveries=5)
     assert str(res.end_reason) == "5 measured deliveries"
@@ -105,11 +105,11 @@ def test_rhc_keeps_current_targets_when_the_fallback_fails_too(monkeypatch: pyte
 def test_rhc_with_an_uninstalled_solver_runs_on_the_fallback(monkeypatch: pytest.MonkeyPatch,
                                                              reference: RunResult) -> None:
     """rhc-milp without cvxpy/highspy: every full solve is a counted fallback to the exact fast path."""
-    import solvers.rhc.policy
-    from solvers.registry import load_solvers
+    import rsopt.solvers.rhc.policy
+    from rsopt.solvers.registry import load_solvers
 
     registry = {k: v for k, v in load_solvers().items() if k != "milp"}
-    monkeypatch.setattr(solvers.rhc.policy, "_registered_solvers", lambda: registry)
+    monkeypatch.setattr(rsopt.solvers.rhc.policy, "_registered_solvers", lambda: registry)
     res = _run(RHCPolicy(CHOSEN, solver="milp", name="rhc-milp"))
     pd.testing.assert_frame_equal(_outcomes(res), _outcomes(reference))
     full = res.decisions[res.decisions["kind"] == "full"]
@@ -119,7 +119,7 @@ def test_rhc_with_an_uninstalled_solver_runs_on_the_fallback(monkeypatch: pytest
 
 def test_fh_milp_keeps_plans_when_highs_fails(monkeypatch: pytest.MonkeyPatch) -> None:
     """fh-milp with every HiGHS solve failing keeps the current plans and still reaches its end time."""
-    import baselines.fh_milp as fh
+    import rsopt.baselines.fh_milp as fh
 
     def failing(*args: Any, **kwargs: Any) -> Any:
         raise RuntimeError("fh-milp: HiGHS returned status 'infeasible' on 3 columns")
@@ -138,11 +138,11 @@ def test_fh_milp_keeps_plans_when_highs_fails(monkeypatch: pytest.MonkeyPatch) -
 def test_fallbacks_reach_summary_json_and_the_printed_notes(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
                                                             capsys: pytest.CaptureFixture[str]) -> None:
     """`rsopt run` with a missing solver writes a `fallbacks` count in summary.json and prints the note."""
-    import solvers.rhc.policy
-    from solvers.registry import load_solvers
+    import rsopt.solvers.rhc.policy
+    from rsopt.solvers.registry import load_solvers
 
     registry = {k: v for k, v in load_solvers().items() if k != "milp"}
-    monkeypatch.setattr(solvers.rhc.policy, "_registered_solvers", lambda: registry)
+    monkeypatch.setattr(rsopt.solvers.rhc.policy, "_registered_solvers", lambda: registry)
     code = main(["run", "--instance", "grid-11", "--method", "rhc-milp", "--deliveries", "5", "--quiet",
                  "--out", str(tmp_path / "r")])
     out = capsys.readouterr().out

@@ -2,9 +2,9 @@
 
 Every solver in the registry runs the same cases: hand-built subproblems with hand-computed optima
 (the hand-checked oracles O1, O3, O4, O6 of tests/solvers/test_rhc_oracles.py and edge cases), seeded random ones
-from every profile of ``solvers.random_subproblems``, hypothesis-driven random ones (both reward modes) and
+from every profile of ``rsopt.solvers.random_subproblems``, hypothesis-driven random ones (both reward modes) and
 any subproblems captured from simulated states in ``tests/data/subproblems/*.npz`` (written by
-``solvers.random_subproblems.save_cases``). Each asserts the optimal value (rel 1e-7, and equal to
+``rsopt.solvers.random_subproblems.save_cases``). Each asserts the optimal value (rel 1e-7, and equal to
 ``Subproblem.value`` of the returned choice) and, with ``lexmin=True``, the lexicographic-minimum
 decision, against enumeration; enumeration itself is checked against a brute force over
 ``Subproblem.value``.
@@ -21,16 +21,16 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import solvers.assignment as assignment
-import solvers.enumeration as enumeration
-import solvers.milp as milp
+import rsopt.solvers.assignment as assignment
+import rsopt.solvers.enumeration as enumeration
+import rsopt.solvers.milp as milp
 from rsopt.core.errors import InputError
 from rsopt.core.status import SolveStatus
 from rsopt.core.tolerance import tolerance
-from solvers.assignment import AssignmentSolver, r1_candidate_values
-from solvers.enumeration import EnumerationSolver
-from solvers.milp import CvxpyMilpSolver, formulate, map_status
-from solvers.random_subproblems import (
+from rsopt.solvers.assignment import AssignmentSolver, r1_candidate_values
+from rsopt.solvers.enumeration import EnumerationSolver
+from rsopt.solvers.milp import CvxpyMilpSolver, formulate, map_status
+from rsopt.solvers.random_subproblems import (
     PROFILES,
     fleet_subproblem,
     load_cases,
@@ -38,8 +38,8 @@ from solvers.random_subproblems import (
     save_cases,
     subproblem_from_options,
 )
-from solvers.registry import load_solvers
-from solvers.subproblem import FREE, RewardMode, Subproblem, SubproblemTooLarge
+from rsopt.solvers.registry import load_solvers
+from rsopt.solvers.subproblem import FREE, RewardMode, Subproblem, SubproblemTooLarge
 from tests.support.paths import TEST_DATA
 
 SOLVERS = load_solvers()

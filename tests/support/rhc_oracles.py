@@ -9,8 +9,8 @@ import numpy as np
 from rsopt.core.model import Objective, PassengerView, StateView, Stop, VehicleView
 from rsopt.core.network import Point, RoadNetwork, build_network, node_point
 from rsopt.core.tolerance import tolerance
-from solvers.rhc import RHCParams
-from solvers.subproblem import Solution, Subproblem
+from rsopt.solvers.rhc import RHCParams
+from rsopt.solvers.subproblem import Solution, Subproblem
 
 # The oracle profile: unit line graphs, v = 1, t_k = 0, small bounds so that values are hand-checkable.
 OBJ = Objective(omega=0.5, w_max=10.0, y_max=10.0, horizon_T=100.0)

@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from rsopt.core.model import Objective, PassengerView, Plan, StateView, Stop, VehicleView
 from rsopt.core.network import RoadNetwork, grid_network
-from solvers.rhc import RHCParams
+from rsopt.solvers.rhc import RHCParams
 from tests.support.networks import quarter_point
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.rtv import RTVParams
+from rsopt.baselines.rtv import RTVParams
 from rsopt.core.model import PassengerView, StateView, VehicleView
 from rsopt.core.network import RoadNetwork, grid_network
 from tests.support.insertion import D, state

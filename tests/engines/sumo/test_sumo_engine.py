@@ -286,7 +286,7 @@ class Switcher:
     node_arrival_epochs = True
 
     def __init__(self) -> None:
-        from baselines.nearest import NearestPolicy
+        from rsopt.baselines.nearest import NearestPolicy
 
         self.calls = 0
         self.nearest = NearestPolicy()
@@ -346,7 +346,7 @@ class Watcher:
     node_arrival_epochs = False
 
     def __init__(self) -> None:
-        from baselines.nearest import NearestPolicy
+        from rsopt.baselines.nearest import NearestPolicy
 
         self.nearest = NearestPolicy()
         self.views: list[tuple[float, dict[int, Any]]] = []
@@ -457,8 +457,8 @@ def test_engine_plans_on_the_restricted_file(tmp_path: Path) -> None:
 
 def test_midtown_connection_scc_is_473_edges() -> None:
     """On the shipped midtown network the connection-aware SCC keeps 473 of the 494 junction-level edges."""
-    from instances.registry import MIDTOWN_NET, _data
     from rsopt.engines.sumo.netfile import connection_network
+    from rsopt.instances.registry import MIDTOWN_NET, _data
 
     cn, via, after = connection_network(_data(MIDTOWN_NET), name="midtown")
     assert sum("->" not in e for e in cn.edge_ids) == 473

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from instances.registry import AA_NET, DATA, MIDTOWN_NET
-from instances.tlc import project
 from rsopt.core.errors import InputError
 from rsopt.core.network import node_point
 from rsopt.engines.sumo.netfile import load_network, read_osm_network, read_sumo_network
+from rsopt.instances.registry import AA_NET, DATA, MIDTOWN_NET
+from rsopt.instances.tlc import project
 from tests.support.sumo import grid_osm
 
 sumolib = pytest.importorskip("sumolib")
