@@ -24,6 +24,11 @@ here, once, so that both builds and every solver see the same restricted subprob
   (:func:`~rsopt.solvers.rhc.routes.future_route`): it contributes nothing to ``F``.
 
 Without deadlines nothing of this runs and the tables are what they were.
+
+A rider's promised drop-off (``RHCParams.promise_factor``; docs/formulation.md, "Promised drop-offs") is a
+drop-off deadline of the same kind, ``ρ_i + promise_factor·τ_i``, applied by the same rule (the earlier of
+the two when the service limits are on), except that a rider past its promise still binds: its vehicle
+takes no new pickup until it is dropped. It rejects nobody and sets no pickup deadline.
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rsopt.core.errors import InputError
-from rsopt.core.model import Objective, StateView, Stop, StopKind, VehicleView
+from rsopt.core.model import Objective, PassengerView, StateView, Stop, StopKind, VehicleView
 from rsopt.core.network import Point, RoadNetwork
 from rsopt.solvers.rhc.params import RHCParams
 
@@ -391,10 +396,16 @@ def make_context(state: StateView, params: RHCParams, objective: Objective, *, d
         local = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)  # 0..load-1 per row
         cols = onb_start[onb_veh[rows]] + local
         d_oo[rows, local] = dist_pairs(net, sub_ends(eo, rows), sub_ends(eo, cols))
-    if deadlines and a:
-        drop_deadline = np.array([p.dropoff_deadline for p in passengers], dtype=np.float64)  # type: ignore[union-attr]
-        d_vw, d_vo = _mask_untimely(t, d_vw, d_vo, d_wo, d_oo, speed, load, onb_start, onb_veh, pick_deadline,
-                                    drop_deadline)
+    promise = params.promise_factor
+    if (deadlines or promise is not None) and a:
+        drop_deadline = (np.array([p.dropoff_deadline for p in passengers], dtype=np.float64)  # type: ignore[union-attr]
+                         if deadlines else np.full(len(onb_ids), np.inf))
+        if promise is not None and len(onb_ids):
+            promised = rho + promise * direct_trip_s(net, passengers, eo, speed[onb_veh])
+            drop_deadline = np.minimum(drop_deadline, promised)
+        picks = pick_deadline if deadlines else np.full(len(wids), np.inf)
+        d_vw, d_vo = _mask_untimely(t, d_vw, d_vo, d_wo, d_oo, speed, load, onb_start, onb_veh, picks, drop_deadline,
+                                    bind_lost=promise is not None)
 
     # Look-ahead sets R need the n <= C+1 nearest pickups, and a future route removes at most C of
     # them from the pool: 2C+2 neighbours per target are always enough.
@@ -456,15 +467,21 @@ def _reachable_in_time(t: float, d_vw: np.ndarray, d_vo: np.ndarray, d_ow: np.nd
 
 def _mask_untimely(t: float, d_vw: np.ndarray, d_vo: np.ndarray, d_wo: np.ndarray, d_oo: np.ndarray,
                    speed: np.ndarray, load: np.ndarray, onb_start: np.ndarray, onb_veh: np.ndarray,
-                   pick_deadline: np.ndarray, drop_deadline: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``d_vw`` and ``d_vo`` with ``inf`` for the targets that are not admissible (the module docstring)."""
+                   pick_deadline: np.ndarray, drop_deadline: np.ndarray,
+                   bind_lost: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """``d_vw`` and ``d_vo`` with ``inf`` for the targets that are not admissible (the module docstring).
+
+    A rider whose deadline is out of reach already does not count, unless ``bind_lost`` (promised drop-offs):
+    then it still binds, so a vehicle carrying a rider past its promise takes no new pickup, and drops that
+    rider before the others unless that breaks another promise too (when no drop-off passes, all stay).
+    """
     tau_w = t + d_vw / speed[:, None]  # (A, W): arrival at every origin
     bad_w = tau_w > pick_deadline[None, :] + DEADLINE_TOL_S
     o = len(onb_veh)
     if o:
         v_o = speed[onb_veh]
         tau_o = t + d_vo / v_o  # arrival at every rider's destination, straight
-        savable = tau_o <= drop_deadline + DEADLINE_TOL_S
+        savable = np.ones(o, dtype=bool) if bind_lost else tau_o <= drop_deadline + DEADLINE_TOL_S
         if len(pick_deadline):
             # After picking at o_w, a savable rider l must still be reachable straight by its deadline.
             late = savable[:, None] & (tau_w[onb_veh] + d_wo.T / v_o[:, None] > drop_deadline[:, None] + DEADLINE_TOL_S)
@@ -486,6 +503,13 @@ def _mask_untimely(t: float, d_vw: np.ndarray, d_vo: np.ndarray, d_wo: np.ndarra
     if bad_w.any():
         d_vw = np.where(bad_w, np.inf, d_vw)
     return d_vw, d_vo
+
+
+def direct_trip_s(net: RoadNetwork, riders: Sequence[PassengerView | None], ends_dest: Ends,
+                  speed: np.ndarray) -> np.ndarray:
+    """Each rider's direct trip ``τ_i``, origin to destination on the controller's network at its vehicle's speed."""
+    origins = point_ends(net, [p.origin for p in riders])  # type: ignore[union-attr]
+    return np.asarray(dist_pairs(net, origins, ends_dest) / speed, dtype=np.float64)
 
 
 def mean_ride_m(state: StateView, D: float) -> float:

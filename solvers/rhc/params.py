@@ -62,6 +62,14 @@ class RHCParams:
         ``Ŷ_j`` the mean direct ride of the passengers now on board the fleet over the vehicle's speed
         (``D/2`` when nobody is). 0 (default): the literal reading, pickups look free; in [0, 10] (a
         pickup charged far more than its ride looks worse than serving nobody: 1e300 served no one).
+    promise_factor
+        A rider's promised drop-off (docs/formulation.md, "Promised drop-offs"): a rider picked up at
+        ``ρ_i`` is promised its drop-off by ``ρ_i + promise_factor·τ_i``, ``τ_i`` its direct trip on the
+        controller's own travel times. A target that would break a promise is not admissible (the rule
+        of the drop-off deadlines of the service guarantees, which it joins when those are on), and a
+        rider past its promise allows its vehicle no new pickup until it is dropped. A factor of the
+        trip, not a length of time, so it means the same on free-flow and on congested times. ``None``
+        (default): the literal reading, no promise; else in [1, 100].
     loaded_never_idle
         A vehicle with passengers on board has no IDLE option; one of its own drops is added to
         ``S_j`` when ``S_j`` has none, so it always has a target of its own. Off: the literal reading
@@ -84,6 +92,7 @@ class RHCParams:
     sticky_target: bool = False
     exclusive_future: bool = False
     ride_charge: float = 0.0
+    promise_factor: float | None = None
     loaded_never_idle: bool = False
     enum_limit: int = 2_000_000
     lexmin: bool = False
@@ -115,6 +124,9 @@ class RHCParams:
         object.__setattr__(self, "reward_mode", mode)
         check_range(self.ride_charge, 0.0, 10.0, what="RHC ride_charge", unit="", param="ride_charge",
                     why="a pickup charged far more than its ride looks worse than serving nobody")
+        if self.promise_factor is not None:
+            check_range(self.promise_factor, 1.0, 100.0, what="RHC promise_factor", unit="", param="promise_factor",
+                        why="or none for no promise; a factor of the rider's direct trip, at least the trip itself")
         for name in ("replan_on_zeta", "sticky_target", "exclusive_future", "loaded_never_idle", "lexmin"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"RHC {name} {getattr(self, name)!r} is not true or false")
