@@ -35,14 +35,12 @@ from rsopt.core.records import RunResult, StopRule
 from rsopt.engines.conformance import Scenario, conformance_grid, grid_scenario, run_scenario
 from rsopt.engines.ledger import BY_METHOD
 from rsopt.solvers.random_subproblems import fleet_subproblem
-from rsopt.solvers.registry import load_solvers
 from rsopt.solvers.rhc import CHOSEN, PAPER, make_rhc, make_rhc_enum, make_rhc_milp, make_rhc_paper
 from rsopt.solvers.rhc.build import build_subproblem
 from rsopt.solvers.rhc.context import DEADLINE_TOL_S, PICK
-from rsopt.solvers.subproblem import Subproblem
 from tests.support.rhc_states import rhc_state
+from tests.support.solvers import assert_same_optimum
 
-SOLVERS = {name: factory() for name, factory in load_solvers().items()}
 LIMITS = ServiceLimits(300.0, 600.0)
 
 
@@ -125,12 +123,6 @@ def _with_deadlines(state: StateView, rng: np.random.Generator) -> StateView:
     return StateView(t, state.network, state.vehicles, waiting, onboard)
 
 
-def _assert_same_optimum(sp: Subproblem) -> None:
-    sols = {name: s.solve(sp, lexmin=True) for name, s in SOLVERS.items()}
-    ref = sols["enum"]
-    for name, sol in sols.items():
-        assert sol.value == pytest.approx(ref.value, rel=1e-7, abs=1e-9), name
-        assert np.array_equal(sol.choice, ref.choice), name
 
 
 @settings(max_examples=40, deadline=None)
@@ -166,7 +158,7 @@ def test_deadlines_give_one_subproblem_in_both_builds_and_every_solver_the_same_
             if s.stop.kind == PICK:
                 assert s.tau <= deadline[s.stop.passenger] + DEADLINE_TOL_S
     if sp_f.joint_choices <= 20_000:
-        _assert_same_optimum(sp_f)
+        assert_same_optimum(sp_f)
 
 
 @settings(max_examples=60, deadline=None)
@@ -176,7 +168,7 @@ def test_solvers_agree_on_random_subproblems_cut_by_deadlines(seed: int, n_veh: 
                                                               loaded_never_idle: bool) -> None:
     sp = fleet_subproblem(np.random.default_rng(seed), n_veh, reward_mode=mode, max_options=4,
                           loaded_never_idle=loaded_never_idle, deadlines=True)
-    _assert_same_optimum(sp)
+    assert_same_optimum(sp)
 
 
 def test_deadlines_cut_pickup_options_of_random_subproblems() -> None:

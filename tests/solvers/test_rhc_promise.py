@@ -21,13 +21,11 @@ from rsopt.core.metrics import passenger_table
 from rsopt.core.model import NO_LIMITS, Fleet, Objective, PassengerView, RunSetup, StateView, Stop, VehicleView
 from rsopt.core.network import grid_network, node_point
 from rsopt.engines.conformance import conformance_grid, grid_scenario, run_scenario
-from rsopt.solvers.registry import load_solvers
 from rsopt.solvers.rhc import CHOSEN, PAPER, RHCParams, RHCPolicy
 from rsopt.solvers.rhc.build import build_subproblem
 from rsopt.solvers.rhc.context import DEADLINE_TOL_S, PICK
 from tests.support.rhc_states import rhc_state
-
-SOLVERS = {name: factory() for name, factory in load_solvers().items()}
+from tests.support.solvers import assert_same_optimum
 
 
 def _rider_and_pickup() -> StateView:
@@ -67,12 +65,6 @@ def test_a_rider_past_its_promise_is_dropped_before_any_new_pickup() -> None:
     assert math.isinf(info.context.d_vw[0, 0]) and not (sp.pair_kind == PICK).any()
 
 
-def _assert_same_optimum(sp: object) -> None:
-    sols = {name: s.solve(sp, lexmin=True) for name, s in SOLVERS.items()}
-    ref = sols["enum"]
-    for name, sol in sols.items():
-        assert sol.value == pytest.approx(ref.value, rel=1e-7, abs=1e-9), name
-        assert np.array_equal(sol.choice, ref.choice), name
 
 
 @settings(max_examples=60, deadline=None)
@@ -105,7 +97,7 @@ def test_promises_give_one_subproblem_in_both_builds_and_every_solver_the_same_o
             # every rider binds, even one whose promise is out of reach already: then no pickup passes
             assert at_origin + net.distance(origin, p.destination) / v.speed <= promise + DEADLINE_TOL_S
     if sp_f.joint_choices <= 20_000:
-        _assert_same_optimum(sp_f)
+        assert_same_optimum(sp_f)
 
 
 def test_a_promise_that_never_binds_changes_no_decision() -> None:
