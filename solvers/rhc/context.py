@@ -182,6 +182,9 @@ class Context:
     # ``veh_target`` as arrays: the stop kind and passenger of every vehicle's current target, -1 for none
     target_kind: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     target_pid: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    # the times the rewards count from (``RHCParams.reward_from_now``): ``phi`` and ``rho``, or ``t`` for all
+    phi_r: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    rho_r: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def n_vehicles(self) -> int:
@@ -251,11 +254,12 @@ class Context:
         return (1.0 - self.mu) * (t - self.rho) / self.y_max
 
     def reward(self, g: Target, tau: float) -> float:
-        """``rew(g, τ)``: ``μ_w(T − (τ − φ))`` for a pickup, ``μ_y(T − (τ − ρ))`` for a drop-off."""
+        """``rew(g, τ)``: ``μ_w(T − (τ − φ))`` for a pickup, ``μ_y(T − (τ − ρ))`` for a drop-off (``t_k`` for
+        ``φ`` and ``ρ`` with ``reward_from_now``: ``phi_r``, ``rho_r``)."""
         kind, row = g
         if kind == PICK:
-            return self.mu_w * (self.T - (tau - float(self.phi[row])))
-        return self.mu_y * (self.T - (tau - float(self.rho[row])))
+            return self.mu_w * (self.T - (tau - float(self.phi_r[row])))
+        return self.mu_y * (self.T - (tau - float(self.rho_r[row])))
 
 
 # ============================================================================ the fleet's rows
@@ -438,6 +442,8 @@ def make_context(state: StateView, params: RHCParams, objective: Objective, *, d
         ride_cost=ride_cost, ends_v=ev, ends_w=ew, ends_o=eo,
         deadlines=deadlines, pick_deadline=pick_deadline, rejected=rejected,
         target_kind=fleet.target_kind.copy(), target_pid=fleet.target_pid.copy(),
+        phi_r=np.full_like(phi, t) if params.reward_from_now else phi,
+        rho_r=np.full_like(rho, t) if params.reward_from_now else rho,
     )
 
 

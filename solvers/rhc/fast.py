@@ -338,9 +338,9 @@ def build_fast(ctx: Context, params: RHCParams) -> tuple[Subproblem, BuildInfo]:
     tau = ctx.t + d / ctx.speed[pv]
     r = np.empty(n)
     if ctx.n_waiting:
-        r[is_pick] = ctx.mu_w * (ctx.T - (tau[is_pick] - ctx.phi[wr[is_pick]]))
+        r[is_pick] = ctx.mu_w * (ctx.T - (tau[is_pick] - ctx.phi_r[wr[is_pick]]))
     if len(ctx.onb_id):
-        r[~is_pick] = ctx.mu_y * (ctx.T - (tau[~is_pick] - ctx.rho[orw[~is_pick]]))
+        r[~is_pick] = ctx.mu_y * (ctx.T - (tau[~is_pick] - ctx.rho_r[orw[~is_pick]]))
     # F: only pairs whose future set holds something besides their own target walk a route.
     held = owner >= 0
     n_fut = ctx.load + np.bincount(owner[held], minlength=ctx.n_vehicles)
@@ -503,9 +503,9 @@ def walk_routes(ctx: Context, vehicle: np.ndarray, kind: np.ndarray, row: np.nda
             p = th_k == PICK
             rew = np.empty(len(go))
             if p.any():
-                rew[p] = ctx.mu_w * (ctx.T - (tau[go][p] - ctx.phi[th_r[p]])) - ride[go][p]
+                rew[p] = ctx.mu_w * (ctx.T - (tau[go][p] - ctx.phi_r[th_r[p]])) - ride[go][p]
             if (~p).any():
-                rew[~p] = ctx.mu_y * (ctx.T - (tau[go][~p] - ctx.rho[th_r[~p]]))
+                rew[~p] = ctx.mu_y * (ctx.T - (tau[go][~p] - ctx.rho_r[th_r[~p]]))
             total[go] = total[go] + lam * rew
             pos_k[go], pos_r[go] = th_k, th_r
             alive[go, theta_j] = False
@@ -558,7 +558,7 @@ def _held_charges(ctx: Context, owner: np.ndarray) -> np.ndarray:
     if len(rows):
         h = owner[rows]
         tau = ctx.t + ctx.d_vw[h, rows] / ctx.speed[h]
-        rew = ctx.mu_w * (ctx.T - (tau - ctx.phi[rows]))
+        rew = ctx.mu_w * (ctx.T - (tau - ctx.phi_r[rows]))
         charge[rows] = _discounts(tau - ctx.t, ctx.lam_length) * rew
     return charge
 

@@ -70,6 +70,12 @@ class RHCParams:
         rider past its promise allows its vehicle no new pickup until it is dropped. A factor of the
         trip, not a length of time, so it means the same on free-flow and on congested times. ``None``
         (default): the literal reading, no promise; else in [1, 100].
+    reward_from_now
+        The rewards (``r`` and the rewards of ``F``) count a passenger's time from ``t_k`` on: a pickup
+        reached at ``τ`` earns ``μ_w(T − (τ − t_k))``, not ``μ_w(T − (τ − φ_i))``, and a drop-off alike with
+        ``t_k`` for ``ρ_i`` (docs/formulation.md, "Rewards from now"). The time already waited or ridden
+        is spent whatever the choice; counted, it makes the passenger who has waited longest the least
+        rewarding to serve. Off: the literal reading.
     loaded_never_idle
         A vehicle with passengers on board has no IDLE option; one of its own drops is added to
         ``S_j`` when ``S_j`` has none, so it always has a target of its own. Off: the literal reading
@@ -93,6 +99,7 @@ class RHCParams:
     exclusive_future: bool = False
     ride_charge: float = 0.0
     promise_factor: float | None = None
+    reward_from_now: bool = False
     loaded_never_idle: bool = False
     enum_limit: int = 2_000_000
     lexmin: bool = False
@@ -127,7 +134,8 @@ class RHCParams:
         if self.promise_factor is not None:
             check_range(self.promise_factor, 1.0, 100.0, what="RHC promise_factor", unit="", param="promise_factor",
                         why="or none for no promise; a factor of the rider's direct trip, at least the trip itself")
-        for name in ("replan_on_zeta", "sticky_target", "exclusive_future", "loaded_never_idle", "lexmin"):
+        for name in ("replan_on_zeta", "sticky_target", "exclusive_future", "reward_from_now", "loaded_never_idle",
+                     "lexmin"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"RHC {name} {getattr(self, name)!r} is not true or false")
         if not _integer(self.enum_limit) or self.enum_limit < 1:
