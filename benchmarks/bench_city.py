@@ -17,6 +17,11 @@ Usage::
 
     python benchmarks/bench_city.py --sim-s 600 --warmup-s 600 --jsonl benchmarks/results/city_speed.jsonl
     python benchmarks/bench_city.py --cases mid-1000 --methods rhc,gh,rtv --before HEAD --jsonl out.jsonl
+    python benchmarks/bench_city.py --table benchmarks/results/city_speed.jsonl      # markdown, docs/benchmarks.md
+    python benchmarks/bench_city.py --figure benchmarks/results/city_speed.jsonl --out docs/figures/city-speed.png
+
+``--before`` exports a revision's files under their folder names: it measures revisions of the same
+package layout as the current one (from a338a1a on, the folders install as ``rsopt.solvers`` and so on).
 """
 
 from __future__ import annotations
@@ -100,6 +105,66 @@ def _export(rev: str, into: Path) -> str:
     return commit
 
 
+def _rows(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+#: What each method must reach, as times faster than real time (x), per case: the city-scale targets.
+TARGETS = {("mid-1000", "rhc"): 10.0, ("mid-1000", "rtv"): 20.0, ("mid-1000", "gh"): 50.0,
+           ("mid-2000", "rhc"): 5.0, ("mid-2000", "rtv"): 5.0, ("mid-2000", "gh"): 5.0}
+
+
+def table(rows: list[dict]) -> str:
+    """Markdown: one line per case and method, the current code against the revision measured before it."""
+    before = {(r["case"], r["method"]): r for r in rows if r.get("code") == "before"}
+    lines = ["| vehicles | requests/min | method | wall s per simulated hour | x real time | target | CPU s per "
+             "simulated hour | before: wall, CPU | decisions per hour | p50 / p95 ms | peak MB |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r.get("code") != "current":
+            continue
+        b = before.get((r["case"], r["method"]))
+        target = TARGETS.get((r["case"], r["method"]))
+        x = r["speedup_vs_real"]
+        verdict = "–" if target is None else f"{target:g}x: {'met' if x >= target else 'not met'}"
+        old = "–" if b is None else f"{b['wall_per_sim_h_s']:,.0f}, {b['cpu_per_sim_h_s']:,.0f}"
+        lines.append(f"| {r['vehicles']:,} | {r['rate_per_min']:.1f} | `{r['method']}` | "
+                     f"{r['wall_per_sim_h_s']:,.0f} | {x:.1f} | {verdict} | {r['cpu_per_sim_h_s']:,.0f} | {old} | "
+                     f"{r['decisions_per_h']:,.0f} | "
+                     f"{r['p50_ms']:.1f} / {r['p95_ms']:.1f} | {r['peak_rss_mb']:,.0f} |")
+    return "\n".join(lines)
+
+
+def figure(rows: list[dict], out: Path) -> None:
+    """Wall and CPU seconds per simulated hour against the fleet (demand scaled with it), one line per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    for ax, key, title in ((axes[0], "wall_per_sim_h_s", "wall time"), (axes[1], "cpu_per_sim_h_s", "CPU time")):
+        for code, style in (("current", "-o"), ("before", ":x")):
+            for k, method in enumerate(sorted({r["method"] for r in rows})):
+                pts = sorted((r["vehicles"], r[key]) for r in rows if r.get("code") == code and r["method"] == method
+                             and not r["case"].endswith("-83"))
+                if pts:
+                    ax.plot(*zip(*pts, strict=True), style, color=f"C{k}", label=f"{method} ({code})")
+        ax.axhline(3600.0, color="grey", lw=0.8)
+        ax.axhline(360.0, color="grey", lw=0.8, ls="--")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("vehicles (5,000 requests/h per 1,000)")
+        ax.set_title(title)
+    axes[0].set_ylabel("seconds per simulated hour")
+    axes[1].legend(fontsize=7, loc="lower right")
+    fig.suptitle("nyc-midtown-1000 with limits 300 s / 600 s (grey: real time; dashed: 10x)", fontsize=9)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim-s", type=float, default=600.0, help="simulated seconds measured, after the warm-up")
@@ -111,8 +176,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-delay", type=float, default=600.0, metavar="SECONDS", help="inf: no limit")
     ap.add_argument("--before", metavar="REV", help="also run every case on the code of this git revision")
     ap.add_argument("--jsonl", type=Path, help="append one JSON line per run here")
+    ap.add_argument("--table", type=Path, metavar="JSONL", help="print a results file's markdown table")
+    ap.add_argument("--figure", type=Path, metavar="JSONL", help="draw wall and CPU time against vehicles (--out)")
+    ap.add_argument("--out", type=Path, help="the figure's file (with --figure)")
     ap.add_argument("--one", nargs=2, metavar=("CASE", "METHOD"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.table is not None:
+        print(table(_rows(a.table)))
+        return 0
+    if a.figure is not None:
+        if a.out is None:
+            ap.error("--figure needs --out FILE")
+        figure(_rows(a.figure), a.out)
+        return 0
     if a.one is not None:
         print(json.dumps(run_one(a.one[0], a.one[1], a.sim_s, a.warmup_s, a.seed, a.max_wait, a.max_delay)))
         return 0
