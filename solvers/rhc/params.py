@@ -184,6 +184,11 @@ PAPER = RHCParams()
 #: μ = 0.75 (A14); everything else as in ``PAPER``.
 CHOSEN = RHCParams(mu=0.75, discount_scale=60.0, sticky_target=True, exclusive_future=True, loaded_never_idle=True)
 
+#: Readings added after runs of ``rhc`` were recorded, each with its value that is the controller as it was
+#: before: at that value a reading is left out of the parameters a run records (and so of its key), so
+#: records made before it existed stay the runs of today's ``rhc``; any other value is recorded.
+LATER_READINGS: dict[str, Any] = {"promise_factor": None, "reward_from_now": False}
+
 #: Presets by name (``rsopt crosscheck --preset``).
 PRESETS = {"rhc": CHOSEN, "rhc-paper": PAPER}
 

@@ -58,7 +58,7 @@ from rsopt.solvers.registry import load_solvers
 from rsopt.solvers.rhc.build import build_subproblem
 from rsopt.solvers.rhc.context import FleetTable, make_context
 from rsopt.solvers.rhc.horizon import wake_horizon
-from rsopt.solvers.rhc.params import CHOSEN, PAPER, RHCParams
+from rsopt.solvers.rhc.params import CHOSEN, LATER_READINGS, PAPER, RHCParams
 from rsopt.solvers.rhc.threshold import threshold_rule
 from rsopt.solvers.subproblem import Solution, SubproblemSolver
 
@@ -133,8 +133,11 @@ class RHCPolicy:
 
     @property
     def parameters(self) -> dict[str, Any]:
-        """The controller's full settings (recorded with every run)."""
-        return {**as_dict(self.params), "solver": self._solver_name}
+        """The controller's full settings (recorded with every run), but a later reading at its old value
+        (:data:`~rsopt.solvers.rhc.params.LATER_READINGS`): then it is the controller of older records."""
+        settings = {k: v for k, v in as_dict(self.params).items()
+                    if not (k in LATER_READINGS and v == LATER_READINGS[k])}
+        return {**settings, "solver": self._solver_name}
 
     # ------------------------------------------------------------------ Policy protocol
     def start(self, setup: RunSetup) -> None:

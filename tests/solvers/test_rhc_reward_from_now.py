@@ -82,3 +82,15 @@ def test_a_run_with_rewards_from_now_keeps_every_invariant_and_differs() -> None
 def test_reward_from_now_is_a_yes_or_no() -> None:
     with pytest.raises(Exception, match="RHC reward_from_now"):
         RHCParams(reward_from_now="maybe")  # type: ignore[arg-type]
+
+
+def test_the_readings_at_their_old_values_leave_the_recorded_parameters_and_keys_as_before() -> None:
+    """A run of plain ``rhc`` records no ``promise_factor`` or ``reward_from_now``, so its key is that of the
+    runs recorded before they existed (the committed ``reproduce`` records are reused, test_reproduce); a
+    variant that turns one on records it."""
+    from rsopt.core.methods import parse_variant
+
+    plain = parse_variant("rhc").parameters
+    assert "promise_factor" not in plain and "reward_from_now" not in plain and "mu" in plain
+    on = parse_variant("rhc:reward_from_now=true+promise_factor=2").parameters
+    assert on["reward_from_now"] is True and on["promise_factor"] == 2.0
