@@ -39,7 +39,7 @@ from rsopt.solvers.rhc import CHOSEN, PAPER, make_rhc, make_rhc_enum, make_rhc_m
 from rsopt.solvers.rhc.build import build_subproblem
 from rsopt.solvers.rhc.context import DEADLINE_TOL_S, PICK
 from tests.support.rhc_states import rhc_state
-from tests.support.solvers import assert_same_optimum
+from tests.support.solvers import assert_same_optimum, fast_build_equals_reference
 
 LIMITS = ServiceLimits(300.0, 600.0)
 
@@ -138,11 +138,7 @@ def test_deadlines_give_one_subproblem_in_both_builds_and_every_solver_the_same_
     state = _with_deadlines(rhc_state(rng, net, n_veh, n_wait, plans=True), rng)
     params = dataclasses.replace(CHOSEN if preset == "chosen" else PAPER, D_m=10.0)
     obj = Objective(omega=0.5, w_max=10.0, y_max=10.0, horizon_T=100.0)
-    sp_r, info_r = build_subproblem(state, params, obj, reference=True, deadlines=True)
-    sp_f, info_f = build_subproblem(state, params, obj, deadlines=True)
-    for field in ("vehicles", "pair_vehicle", "pair_kind", "pair_passenger", "r", "F", "tau", "idle"):
-        assert getattr(sp_f, field).tobytes() == getattr(sp_r, field).tobytes(), field
-    assert info_f.active == info_r.active and info_f.future == info_r.future and info_f.routes == info_r.routes
+    sp_f, info_f = fast_build_equals_reference(state, params, obj, deadlines=True)
     ctx = info_f.context
     for i in ctx.rejected:  # nobody with a free seat reaches it in time (full vehicles: after a drop-off)
         p = state.waiting[i]

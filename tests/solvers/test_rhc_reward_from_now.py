@@ -23,7 +23,7 @@ from rsopt.solvers.rhc import CHOSEN, PAPER, RHCParams, RHCPolicy
 from rsopt.solvers.rhc.build import build_subproblem
 from rsopt.solvers.rhc.context import PICK
 from tests.support.rhc_states import rhc_state
-from tests.support.solvers import assert_same_optimum
+from tests.support.solvers import assert_same_optimum, fast_build_equals_reference
 
 
 def _two_waiting(t: float = 600.0) -> StateView:
@@ -59,11 +59,7 @@ def test_rewards_from_now_give_one_subproblem_in_both_builds_and_every_solver_th
     params = dataclasses.replace(CHOSEN if preset == "chosen" else PAPER, D_m=10.0, reward_from_now=True,
                                  promise_factor=promise)
     obj = Objective(omega=0.5, w_max=10.0, y_max=10.0, horizon_T=100.0)
-    sp_r, info_r = build_subproblem(state, params, obj, reference=True)
-    sp_f, info_f = build_subproblem(state, params, obj)
-    for field in ("vehicles", "pair_vehicle", "pair_kind", "pair_passenger", "r", "F", "tau", "idle"):
-        assert getattr(sp_f, field).tobytes() == getattr(sp_r, field).tobytes(), field
-    assert info_f.active == info_r.active and info_f.future == info_r.future and info_f.routes == info_r.routes
+    sp_f, _ = fast_build_equals_reference(state, params, obj)
     if sp_f.joint_choices <= 20_000:
         assert_same_optimum(sp_f)
 
